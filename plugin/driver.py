@@ -1,0 +1,409 @@
+"""The two-point PI driver (seed eq. 34 on both angle errors) and its preferred path.
+
+Control law, per vehicle, front wheel angle delta_f (rad)::
+
+    e_n = theta_n(t - tau) - theta_n*      e_f = theta_f(t - tau) - theta_f*
+    u   = Kpn e_n + Kpf e_f + I + m(t),    dI/dt = Kin e_n + Kif e_f   (anti-windup)
+    T_N d(delta_f)/dt = u - delta_f        (neuromuscular lag; angle and rate limited)
+
+The integral of both PI controllers is held in one state ``I`` (the sum of the two
+integrals), which gives the same output as two separate PI controllers but cannot drift
+apart when the two errors cannot both vanish. With ``far_gain_i = 0`` this is the
+Salvucci-Gray law (proportional on the far angle, PI on the near angle). ``m(t)`` is
+coloured motor noise: white noise through a first-order filter with time constant
+``noise_time_s``, scaled so its standard deviation at the steering wheel is
+``noise_std_deg``, from a per-vehicle seeded random stream.
+
+Desired angles come from the preferred path d*(s) (m, positive left), a lateral offset
+built from the curves of the road ahead (:func:`preferred_offset`): swing out before a
+bend, cut toward the apex, exit. The desired near and far angles are the angles of the
+same near and far points seen from the *preferred pose* (on the path at the vehicle's s,
+heading along it): ``theta* = theta(preferred pose)``. At a tangent point the driver keeps
+a share ``a = far_anticipation`` of the far angle as anticipation of the curve,
+``theta_f* = (1 - a) theta_f(preferred pose)``, so ``e_f`` = path feedback + ``a theta_f``
+(Salvucci's law is a = 1). Because the path is computed from the road geometry, a profile
+drives any road.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import check_ranges, param
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """Parameters of the two-point PI driver.
+
+    Attributes
+    ----------
+    near_distance_m : float
+        Distance of the near point ahead along the lane (m).
+    far_preview_s : float
+        Far preview time (s): the tangent-point search ends at ``far_preview_s * v``,
+        where the vanishing point lies.
+    near_gain_p : float
+        Kpn, proportional gain on the near-angle error (rad front wheel per rad).
+    near_gain_i : float
+        Kin, integral gain on the near-angle error (1/s).
+    far_gain_p : float
+        Kpf, proportional gain on the far-angle error (rad/rad).
+    far_gain_i : float
+        Kif, integral gain on the far-angle error (1/s).
+    far_anticipation : float
+        Share of the tangent-point angle used as anticipation of a curve (-): the desired
+        far angle at a tangent point is ``(1 - far_anticipation)`` times the angle seen
+        from the preferred pose. 1 is Salvucci's law (all of it drives the steering), 0
+        reacts to the far point only when the car leaves its path.
+    integral_limit_deg : float
+        Anti-windup clamp of the integral state, as front wheel angle (deg).
+    reaction_delay_s : float
+        Perception-to-action delay tau (s).
+    neuromuscular_lag_s : float
+        Time constant T_N of the first-order neuromuscular lag (s).
+    noise_std_deg : float
+        Standard deviation of the motor noise at the steering wheel (deg).
+    noise_time_s : float
+        Correlation time of the motor noise (s).
+    perception_hz : float
+        Rate at which the driver samples the near and far points (Hz).
+    """
+
+    near_distance_m: float = param(7.5, "m", 1.0, 40.0)
+    far_preview_s: float = param(4.0, "s", 1.0, 8.0)
+    near_gain_p: float = param(0.05, "rad/rad", 0.0, 5.0)
+    near_gain_i: float = param(0.02, "1/s", 0.0, 10.0)
+    far_gain_p: float = param(0.20, "rad/rad", 0.0, 5.0)
+    far_gain_i: float = param(0.03, "1/s", 0.0, 10.0)
+    far_anticipation: float = param(0.5, "-", 0.0, 2.0)
+    integral_limit_deg: float = param(5.0, "deg", 0.1, 45.0)
+    reaction_delay_s: float = param(0.15, "s", 0.0, 1.0)
+    neuromuscular_lag_s: float = param(0.10, "s", 0.0, 1.0)
+    noise_std_deg: float = param(0.5, "deg", 0.0, 30.0)
+    noise_time_s: float = param(0.5, "s", 0.01, 20.0)
+    perception_hz: float = param(20.0, "Hz", 1.0, 100.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+    def replace(self, **changes: float) -> "DriverParams":
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class PathParams:
+    """Preferred-path model: how a driver places the car in and around curves.
+
+    Offsets are toward the inside of the curve when positive. Each curve of the road
+    (found from its curvature) contributes a smooth offset through key points: 0 at
+    ``approach_m`` before the curve, ``-swing_m`` at a quarter of that before it, ``cut_m``
+    from 35 % to 50 % of the curve (the apex), ``exit_m`` at 90 % and 0 at
+    ``exit_length_m`` after it. Cut, swing and exit scale with
+    ``min(1, sqrt(reference_radius_m * |kappa|))`` (tighter curves are cut more, as
+    preferred lateral acceleration grows with the square root of curvature). The offset
+    is clipped so the body keeps ``edge_margin_m`` from the lane edges.
+
+    Attributes
+    ----------
+    cut_m : float
+        Inside offset at the apex (m).
+    swing_m : float
+        Outward offset before the curve (m).
+    exit_m : float
+        Inside offset near the end of the curve (m); negative for a wide exit.
+    approach_m : float
+        Distance before a curve at which the path starts to change (m).
+    exit_length_m : float
+        Distance after a curve over which the path returns to the centre (m).
+    reference_radius_m : float
+        Radius at and below which cut, swing and exit apply in full (m).
+    edge_margin_m : float
+        Clearance between the body and the lane edge the path keeps (m).
+    lead_s : float
+        Path preview (s): the driver aims for the preferred offset ``lead_s * v`` ahead,
+        which makes up for the lag of the closed loop.
+    """
+
+    cut_m: float = param(0.3, "m", -2.0, 3.0)
+    swing_m: float = param(0.0, "m", -2.0, 3.0)
+    exit_m: float = param(0.15, "m", -3.0, 3.0)
+    approach_m: float = param(150.0, "m", 10.0, 1000.0)
+    exit_length_m: float = param(150.0, "m", 10.0, 1000.0)
+    reference_radius_m: float = param(600.0, "m", 10.0, 1e5)
+    edge_margin_m: float = param(0.1, "m", -1.0, 2.0)
+    lead_s: float = param(1.5, "s", 0.0, 10.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+    def replace(self, **changes: float) -> "PathParams":
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+#: Curvature above which a stretch of road is part of a curve (1/m): radius 5 km.
+CURVE_CURVATURE = 2e-4
+#: Shortest curve the path model reacts to (m).
+MIN_CURVE_LENGTH_M = 30.0
+
+
+def find_curves(s: np.ndarray, kappa: np.ndarray, smooth_m: float = 20.0, threshold: float = CURVE_CURVATURE,
+                min_length_m: float = MIN_CURVE_LENGTH_M, merge_gap_m: float = 20.0):
+    """Curves of a road from its curvature profile.
+
+    Parameters
+    ----------
+    s : ndarray, shape (M,)
+        Uniform arc-length grid (m).
+    kappa : ndarray, shape (M,)
+        Signed curvature on the grid (1/m).
+
+    Returns
+    -------
+    list of dict
+        Each with ``start_m``, ``end_m``, ``sign`` (+1 left, -1 right), ``kappa`` (mean
+        signed curvature, 1/m) and ``radius_m``.
+    """
+    if len(s) < 3:
+        return []
+    ds = s[1] - s[0]
+    n = max(int(round(smooth_m / ds)), 1)
+    k = np.convolve(np.pad(kappa, (n // 2, n - 1 - n // 2), mode="edge"), np.ones(n) / n, mode="valid")
+    sign = np.where(k > threshold, 1, np.where(k < -threshold, -1, 0))
+    curves = []
+    i, M = 0, len(s)
+    while i < M:
+        if sign[i] == 0:
+            i += 1
+            continue
+        j = i
+        while j + 1 < M and sign[j + 1] == sign[i]:
+            j += 1
+        curves.append([s[i], s[j], int(sign[i]), i, j])
+        i = j + 1
+    merged = []
+    for c in curves:
+        if merged and c[2] == merged[-1][2] and c[0] - merged[-1][1] <= merge_gap_m:
+            merged[-1][1], merged[-1][4] = c[1], c[4]
+        else:
+            merged.append(c)
+    out = []
+    for a, b, sg, i0, j0 in merged:
+        if b - a < min_length_m:
+            continue
+        km = float(np.mean(kappa[i0:j0 + 1]))
+        out.append({"start_m": float(a), "end_m": float(b), "sign": sg, "kappa": km,
+                    "radius_m": float(1.0 / abs(km)) if km != 0 else float("inf")})
+    return out
+
+
+def _smoothstep(t):
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _keyframe_curve(s, keys):
+    """Smoothstep interpolation through (position, value) keys, 0 outside."""
+    out = np.zeros_like(s)
+    for (s0, v0), (s1, v1) in zip(keys[:-1], keys[1:]):
+        if s1 <= s0:
+            continue
+        sel = (s >= s0) & (s < s1)
+        out[sel] = v0 + (v1 - v0) * _smoothstep((s[sel] - s0) / (s1 - s0))
+    return out
+
+
+def preferred_offset(s: np.ndarray, kappa: np.ndarray, width_m: np.ndarray, path: PathParams,
+                     body_width_m: float = 1.8) -> np.ndarray:
+    """Preferred lateral offset d*(s) on a road grid (m, positive left).
+
+    Parameters
+    ----------
+    s, kappa, width_m : ndarray, shape (M,)
+        Arc-length grid (m), signed curvature (1/m) and lane width (m) of the line.
+    path : PathParams
+        The driver's preferred-path parameters.
+    body_width_m : float
+        Vehicle width (m), for the clearance to the lane edges.
+    """
+    d = np.zeros_like(s)
+    for c in find_curves(s, kappa):
+        a, b, sg = c["start_m"], c["end_m"], c["sign"]
+        scale = min(1.0, float(np.sqrt(path.reference_radius_m * abs(c["kappa"]))))
+        Lc = b - a
+        keys = [
+            (a - path.approach_m, 0.0),
+            (a - 0.25 * path.approach_m, -path.swing_m * scale),
+            (a + 0.35 * Lc, path.cut_m * scale),
+            (a + 0.50 * Lc, path.cut_m * scale),
+            (a + 0.90 * Lc, path.exit_m * scale),
+            (b + path.exit_length_m, 0.0),
+        ]
+        d += sg * _keyframe_curve(s, keys)
+    limit = np.maximum(0.5 * width_m - 0.5 * body_width_m - path.edge_margin_m, 0.0)
+    return np.clip(d, -limit, limit)
+
+
+def vehicle_seed(seed: int, key: str) -> np.random.SeedSequence:
+    """The seed sequence of one vehicle's random stream, from a run seed and a stable key."""
+    return np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(key.encode("utf-8"))])
+
+
+_NOISE_CHUNK = 1024
+
+
+class DriverArray:
+    """Many two-point PI drivers stepped together at a fixed step ``dt_s``.
+
+    Parameters
+    ----------
+    params : sequence of DriverParams
+        One per vehicle.
+    steering_ratio, max_steering_wheel_deg, max_steering_wheel_rate_degps : array, shape (N,)
+        Vehicle steering properties.
+    dt_s : float
+        Step (s).
+    seed : int
+        Run seed.
+    keys : sequence of str
+        Stable per-vehicle keys (e.g. SUMO vehicle ids) naming each random stream.
+    """
+
+    def __init__(self, params, steering_ratio, max_steering_wheel_deg, max_steering_wheel_rate_degps,
+                 dt_s: float, seed: int, keys) -> None:
+        self.params = list(params)
+        n = len(self.params)
+        self.n = n
+        self.dt_s = float(dt_s)
+        P = {f.name: np.array([getattr(p, f.name) for p in self.params], float)
+             for f in dataclasses.fields(DriverParams)}
+        self.P = P
+        self.ratio = np.asarray(steering_ratio, float)
+        self.max_delta = np.deg2rad(np.asarray(max_steering_wheel_deg, float)) / self.ratio
+        self.max_rate = np.deg2rad(np.asarray(max_steering_wheel_rate_degps, float)) / self.ratio * self.dt_s
+        self.delay_steps = np.round(P["reaction_delay_s"] / self.dt_s).astype(int)
+        self._buf_len = int(self.delay_steps.max(initial=0)) + 1
+        self._buf = np.zeros((self._buf_len, n, 2))
+        self._head = 0
+        lag = P["neuromuscular_lag_s"]
+        self.lag_alpha = np.where(lag > 0, 1.0 - np.exp(-self.dt_s / np.maximum(lag, 1e-12)), 1.0)
+        a = np.exp(-self.dt_s / P["noise_time_s"])
+        self.noise_a = a
+        self.noise_b = np.sqrt(1.0 - a * a) * np.deg2rad(P["noise_std_deg"]) / self.ratio
+        self.integral_limit = np.deg2rad(P["integral_limit_deg"])
+        self.keys = list(keys)
+        self._rngs = [np.random.default_rng(vehicle_seed(seed, k)) for k in self.keys]
+        self._chunk = np.zeros((n, _NOISE_CHUNK))
+        self._chunk_pos = np.full(n, _NOISE_CHUNK)
+        self._cols = np.arange(n)
+        self.integral = np.zeros(n)
+        self.delta_f = np.zeros(n)
+        self.noise = np.zeros(n)
+        # start the noise in its stationary distribution
+        self.noise = self._white() * np.deg2rad(P["noise_std_deg"]) / self.ratio
+
+    def _white(self) -> np.ndarray:
+        """The next white-noise sample of every vehicle's own stream."""
+        pos = self._chunk_pos
+        if pos.max(initial=0) >= _NOISE_CHUNK:
+            for i in np.flatnonzero(pos >= _NOISE_CHUNK):
+                self._chunk[i] = self._rngs[i].standard_normal(_NOISE_CHUNK)
+                pos[i] = 0
+        w = self._chunk[self._cols, pos]
+        self._chunk_pos = pos + 1
+        return w
+
+    # per-vehicle arrays (first axis = vehicle) and lists, for take/concat
+    _ARRAYS = ("ratio", "max_delta", "max_rate", "delay_steps", "lag_alpha", "noise_a", "noise_b",
+               "integral_limit", "_chunk", "_chunk_pos", "integral", "delta_f", "noise")
+    _LISTS = ("params", "keys", "_rngs")
+
+    def _delay_line(self, length: int) -> np.ndarray:
+        """The delay buffer rolled so that the newest entry is last, padded to ``length``."""
+        rolled = np.roll(self._buf, -self._head, axis=0)
+        if length > rolled.shape[0]:
+            pad = np.repeat(rolled[:1], length - rolled.shape[0], axis=0)
+            rolled = np.concatenate([pad, rolled], axis=0)
+        return rolled
+
+    def take(self, idx) -> "DriverArray":
+        """A new DriverArray with the state of vehicles ``idx`` (in that order)."""
+        idx = np.asarray(idx, int)
+        out = object.__new__(DriverArray)
+        out.dt_s = self.dt_s
+        out.n = len(idx)
+        out.P = {k: v[idx] for k, v in self.P.items()}
+        for name in self._ARRAYS:
+            setattr(out, name, getattr(self, name)[idx].copy())
+        for name in self._LISTS:
+            setattr(out, name, [getattr(self, name)[i] for i in idx])
+        out._buf_len = self._buf_len
+        out._buf = self._delay_line(self._buf_len)[:, idx].copy()
+        out._head = 0
+        out._cols = np.arange(out.n)
+        return out
+
+    @staticmethod
+    def concat(a: "DriverArray", b: "DriverArray") -> "DriverArray":
+        """One DriverArray holding the vehicles of ``a`` then ``b``."""
+        out = object.__new__(DriverArray)
+        out.dt_s = a.dt_s
+        out.n = a.n + b.n
+        out.P = {k: np.concatenate([a.P[k], b.P[k]]) for k in a.P}
+        for name in DriverArray._ARRAYS:
+            setattr(out, name, np.concatenate([getattr(a, name), getattr(b, name)]))
+        for name in DriverArray._LISTS:
+            setattr(out, name, list(getattr(a, name)) + list(getattr(b, name)))
+        out._buf_len = max(a._buf_len, b._buf_len)
+        out._buf = np.concatenate([a._delay_line(out._buf_len), b._delay_line(out._buf_len)], axis=1)
+        out._head = 0
+        out._cols = np.arange(out.n)
+        return out
+
+    def prime(self, errors: np.ndarray) -> None:
+        """Fill the delay line with the given errors (shape (N, 2)), e.g. at start."""
+        self._buf[:] = errors[None]
+
+    def set_steering(self, delta_f_rad, integral=None) -> None:
+        """Initialise the steering state (front wheel angle, rad) and the integral."""
+        self.delta_f = np.broadcast_to(np.asarray(delta_f_rad, float), (self.n,)).copy()
+        self.integral = self.delta_f.copy() if integral is None else np.broadcast_to(
+            np.asarray(integral, float), (self.n,)).copy()
+
+    def step(self, e_near: np.ndarray, e_far: np.ndarray) -> np.ndarray:
+        """One step: push the current angle errors, act on the delayed ones.
+
+        Returns the front wheel angles (rad), shape (N,).
+        """
+        P = self.P
+        buf = self._buf
+        head = self._head
+        buf[head, :, 0] = e_near
+        buf[head, :, 1] = e_far
+        idx = (head - self.delay_steps) % self._buf_len
+        cols = self._cols
+        en = buf[idx, cols, 0]
+        ef = buf[idx, cols, 1]
+        self._head = (head + 1) % self._buf_len
+        self.noise = self.noise_a * self.noise + self.noise_b * self._white()
+        di = (P["near_gain_i"] * en + P["far_gain_i"] * ef) * self.dt_s
+        # anti-windup: do not integrate further into a saturated steering angle
+        sat = (np.abs(self.delta_f) >= self.max_delta) & (np.sign(di) == np.sign(self.delta_f))
+        lim = self.integral_limit
+        self.integral = np.minimum(np.maximum(self.integral + np.where(sat, 0.0, di), -lim), lim)
+        u = P["near_gain_p"] * en + P["far_gain_p"] * ef + self.integral + self.noise
+        rate = self.max_rate
+        step = np.minimum(np.maximum(self.lag_alpha * (u - self.delta_f), -rate), rate)
+        self.delta_f = np.minimum(np.maximum(self.delta_f + step, -self.max_delta), self.max_delta)
+        return self.delta_f
+
+    @property
+    def steering_wheel_deg(self) -> np.ndarray:
+        """Steering wheel angles (deg, positive left)."""
+        return np.rad2deg(self.delta_f * self.ratio)

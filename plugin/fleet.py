@@ -1,0 +1,278 @@
+"""The closed loop of road, perception, driver and vehicle for many vehicles at once.
+
+:class:`Fleet` is the one model core used everywhere: the offline simulator steps it over
+a reference line, the SUMO controller steps it between SUMO steps, and calibration
+simulates it over a log's road. Every per-vehicle quantity is an array; one
+:meth:`Fleet.step` advances all vehicles by ``dt_s`` (100 Hz by default) with array
+operations only. No SUMO module is imported here.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .driver import DriverArray, preferred_offset
+from .perception import Angles, perceive, wrap_angle
+from .profiles import Profile, load_profile
+from .road import RoadLines
+from .vehicle import VehicleFleet, VehicleParams, lateral_matrices
+
+
+class Fleet:
+    """Many NLK-steered vehicles on reference lines.
+
+    Parameters
+    ----------
+    lines : RoadLines
+        Reference lines (lane centre lines) the vehicles keep.
+    profiles : sequence of Profile or str
+        One driver profile per vehicle (built-in names or JSON paths are loaded).
+    line_ids : sequence of int
+        The line each vehicle keeps.
+    keys : sequence of str, optional
+        Stable vehicle keys (e.g. SUMO ids) naming each vehicle's random stream; default
+        ``"0", "1", ...``. The same key and seed give the same noise whatever the fleet.
+    vehicle : VehicleParams, optional
+        Base vehicle (default: the seed's Table 2.2); profiles may override fields.
+    seed : int
+        Run seed.
+    dt_s : float
+        Internal step (s), 0.01 by default (100 Hz).
+    """
+
+    def __init__(self, lines: RoadLines, profiles: Sequence[Profile | str], line_ids: Sequence[int],
+                 keys: Sequence[str] | None = None, vehicle: VehicleParams | None = None,
+                 seed: int = 0, dt_s: float = 0.01) -> None:
+        self.lines = lines
+        self.profiles = [load_profile(p) for p in profiles]
+        n = len(self.profiles)
+        self.n = n
+        self.line = np.asarray(line_ids, dtype=int).reshape(n)
+        self.keys = [str(i) for i in range(n)] if keys is None else [str(k) for k in keys]
+        self.dt_s = float(dt_s)
+        self.seed = int(seed)
+        self.vehicle_params = [p.vehicle(vehicle) for p in self.profiles]
+        self.vehicle = VehicleFleet(self.vehicle_params, n, dt_s)
+        vp = self.vehicle_params
+        self.driver = DriverArray([p.driver for p in self.profiles],
+                                  [v.steering_ratio for v in vp],
+                                  [v.max_steering_wheel_deg for v in vp],
+                                  [v.max_steering_wheel_rate_degps for v in vp],
+                                  dt_s, seed, self.keys)
+        P = self.driver.P
+        self.near_distance = P["near_distance_m"]
+        self.far_preview = P["far_preview_s"]
+        self.far_anticipation = P["far_anticipation"]
+        self._path_lead = np.array([p.path.lead_s for p in self.profiles])
+        self.perception_every = np.maximum(np.round(1.0 / (P["perception_hz"] * dt_s)).astype(int), 1)
+        pe = self.perception_every
+        self._uniform_every = int(pe[0]) if n and np.all(pe == pe[0]) else 0
+        self._all = np.arange(n)
+        self._path_cache: dict = {}
+        self._path_grid = np.zeros(0)
+        self._path_off = np.zeros(n, int)
+        self._path_cnt = np.zeros(n, int)
+        self._assign_paths(np.arange(n))
+        self.step_count = 0
+        self.s_m = np.zeros(n)
+        self.d_m = np.zeros(n)
+        self.e_near = np.zeros(n)
+        self.e_far = np.zeros(n)
+        self.desired_offset_m = np.zeros(n)
+        self.extra_offset_m = np.zeros(n)
+        self._extra_rate = np.zeros(n)
+        self._extra_from = np.zeros(n)
+        self._extra_phase = np.ones(n)
+        self.angles: Angles | None = None
+        self._speed = np.zeros(n)
+        self._tracked = False
+
+    # ------------------------------------------------------------------ preferred paths
+    def _assign_paths(self, idx: np.ndarray) -> None:
+        """Look up (or compute) the preferred-path grid for vehicles ``idx``."""
+        for i in idx:
+            key = (int(self.line[i]), self.profiles[i].path, self.vehicle_params[i].width_m)
+            if key not in self._path_cache:
+                g = self.lines.grid(key[0])
+                dstar = preferred_offset(g["s"], g["k"], g["w"], key[1], key[2])
+                self._path_cache[key] = (len(self._path_grid), len(dstar))
+                self._path_grid = np.concatenate([self._path_grid, dstar])
+            self._path_off[i], self._path_cnt[i] = self._path_cache[key]
+
+    def preferred_offset_at(self, s_m, idx=None) -> np.ndarray:
+        """Preferred offset d* (m) of vehicles ``idx`` (default all) at arc lengths ``s_m``."""
+        idx = slice(None) if idx is None else idx
+        off, cnt = self._path_off[idx], self._path_cnt[idx]
+        j = np.minimum(np.maximum(np.rint(np.asarray(s_m) * (1.0 / self.lines.spacing_m)).astype(int), 0), cnt - 1)
+        return self._path_grid[off + j]
+
+    # ------------------------------------------------------------------ state
+    def place(self, s_m, d_m=0.0, dpsi_rad=0.0, speed_mps=30.0) -> None:
+        """Put every vehicle at Frenet (s, d) with heading error dpsi, in steady cornering.
+
+        The lateral state (sideslip, yaw rate), the steering angle, the integral and the
+        delay line are set to the steady state for the curvature at s, so a run starts
+        without a transient.
+        """
+        n = self.n
+        s = np.broadcast_to(np.asarray(s_m, float), (n,)).copy()
+        d = np.broadcast_to(np.asarray(d_m, float), (n,)).copy()
+        v = np.broadcast_to(np.asarray(speed_mps, float), (n,)).copy()
+        x, y = self.lines.point_at(self.line, s, d)
+        yaw = self.lines.heading_at(self.line, s) + np.asarray(dpsi_rad, float)
+        kap = self.lines.curvature_at(self.line, s)
+        vk = np.maximum(v, [p.kinematic_speed_mps for p in self.vehicle_params])
+        A, B = lateral_matrices(self.vehicle._p, vk)
+        r = vk * kap
+        # steady state: A [beta, r] + B delta = 0 with r = v kappa, solved for beta, delta
+        a11, a12, a21, a22 = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
+        b1, b2 = B[:, 0], B[:, 1]
+        det = a11 * b2 - b1 * a21
+        beta = (b1 * a22 - a12 * b2) * r / det
+        delta = (a21 * a12 - a11 * a22) * r / det
+        self.vehicle.set_pose(x, y, yaw, beta, r)
+        self.s_m, self.d_m = s, d
+        self._speed = v
+        self._tracked = False
+        self._perceive(np.arange(n), v)
+        self._tracked = True
+        P = self.driver.P
+        self.driver.prime(np.column_stack([self.e_near, self.e_far]))
+        self.driver.set_steering(delta, delta - P["near_gain_p"] * self.e_near - P["far_gain_p"] * self.e_far)
+        self.step_count = 0
+
+    def change_line(self, idx, new_line_ids, duration_s: float = 4.0) -> None:
+        """Switch vehicles to other lines (a lane change) and steer over smoothly.
+
+        The offset relative to the new line is carried into the preferred path and removed
+        over ``duration_s``, so the driver steers across as a person would instead of
+        jumping to the new lane centre.
+        """
+        idx = np.atleast_1d(np.asarray(idx, int))
+        self.line[idx] = np.asarray(new_line_ids, int)
+        x, y = self.vehicle.x_m[idx], self.vehicle.y_m[idx]
+        s, d = self.lines.project(self.line[idx], x, y)
+        self.s_m[idx], self.d_m[idx] = s, d
+        self._assign_paths(idx)
+        self.extra_offset_m[idx] = d - self.preferred_offset_at(s, idx)
+        self._extra_rate[idx] = 1.0 / max(float(duration_s), 1e-3)
+        self._extra_from[idx] = self.extra_offset_m[idx]
+        self._extra_phase[idx] = 0.0
+        self._perceive(idx, self._speed[idx])
+
+    # ------------------------------------------------------------------ membership
+    _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "perception_every",
+               "s_m", "d_m", "e_near", "e_far", "desired_offset_m", "extra_offset_m", "_extra_rate",
+               "_extra_from", "_extra_phase", "_speed")
+    _LISTS = ("profiles", "keys", "vehicle_params")
+
+    def _refresh(self) -> None:
+        n = self.n
+        pe = self.perception_every
+        self._uniform_every = int(pe[0]) if n and np.all(pe == pe[0]) else 0
+        self._all = np.arange(n)
+        self._path_off = np.zeros(n, int)
+        self._path_cnt = np.zeros(n, int)
+        self._assign_paths(self._all)
+
+    def remove(self, idx) -> None:
+        """Drop vehicles ``idx`` from the fleet (the others keep their state and order)."""
+        keep = np.setdiff1d(np.arange(self.n), np.asarray(idx, int))
+        for name in self._ARRAYS:
+            setattr(self, name, getattr(self, name)[keep].copy())
+        for name in self._LISTS:
+            setattr(self, name, [getattr(self, name)[i] for i in keep])
+        self.vehicle = self.vehicle.take(keep)
+        self.driver = self.driver.take(keep)
+        if self.angles is not None:
+            self.angles = Angles(**{k: v[keep].copy() for k, v in vars(self.angles).items()})
+        self.n = len(keep)
+        self._refresh()
+
+    def extend(self, other: "Fleet") -> None:
+        """Append the vehicles of ``other`` (same lines and dt, already placed)."""
+        if other.lines is not self.lines or other.dt_s != self.dt_s:
+            raise ValueError("Fleet.extend: fleets must share their RoadLines and dt_s")
+        for name in self._ARRAYS:
+            setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
+        for name in self._LISTS:
+            setattr(self, name, list(getattr(self, name)) + list(getattr(other, name)))
+        self.vehicle = VehicleFleet.concat(self.vehicle, other.vehicle)
+        self.driver = DriverArray.concat(self.driver, other.driver)
+        if self.angles is not None and other.angles is not None:
+            self.angles = Angles(**{k: np.concatenate([v, getattr(other.angles, k)])
+                                    for k, v in vars(self.angles).items()})
+        else:
+            self.angles = other.angles if self.n == 0 else self.angles
+        self.n += other.n
+        self._refresh()
+
+    def _update_extra(self) -> None:
+        ph = np.minimum(self._extra_phase + self._extra_rate * self.dt_s, 1.0)
+        self._extra_phase = ph
+        t = ph * ph * (3.0 - 2.0 * ph)
+        self.extra_offset_m = self._extra_from * (1.0 - t)
+
+    def _perceive(self, idx: np.ndarray, v: np.ndarray) -> None:
+        veh = self.vehicle
+        if len(idx) == self.n:
+            a = perceive(self.lines, self.line, veh.x_m, veh.y_m, veh.yaw_rad, v, self.near_distance,
+                         self.far_preview, s_hint=self.s_m, hint_is_close=self._tracked)
+        else:
+            a = perceive(self.lines, self.line[idx], veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx], v,
+                         self.near_distance[idx], self.far_preview[idx], s_hint=self.s_m[idx],
+                         hint_is_close=self._tracked)
+        self.s_m[idx], self.d_m[idx] = a.s_m, a.d_m
+        extra = self.extra_offset_m[idx]
+        Dn = self.near_distance[idx]
+        full = len(idx) == self.n
+        # the preferred pose: on the preferred path at s, heading along it
+        lead = (self._path_lead if full else self._path_lead[idx]) * v
+        d_here = self.preferred_offset_at(a.s_m + lead, idx) + extra
+        d_near = self.preferred_offset_at(a.s_m + lead + Dn, idx) + extra
+        px, py, h, _, _ = self.lines.frame(self.line if full else self.line[idx], a.s_m)
+        yaw_p = h + np.arctan2(d_near - d_here, Dn)
+        px, py = px - d_here * np.sin(h), py + d_here * np.cos(h)
+        # desired angles: as seen from the preferred pose; a share of the far angle at a
+        # tangent point is kept as anticipation of the curve
+        near_p = wrap_angle(np.arctan2(a.near_y_m - py, a.near_x_m - px) - yaw_p)
+        far_p = wrap_angle(np.arctan2(a.far_y_m - py, a.far_x_m - px) - yaw_p)
+        antic = self.far_anticipation if full else self.far_anticipation[idx]
+        self.desired_offset_m[idx] = d_here
+        self.e_near[idx] = a.near_rad - near_p
+        self.e_far[idx] = a.far_rad - (1.0 - antic * a.tangent_weight) * far_p
+        if len(idx) == self.n:
+            self.angles = a
+        elif self.angles is not None:
+            for name in vars(a):
+                getattr(self.angles, name)[idx] = getattr(a, name)
+
+    def step(self, speed_mps) -> None:
+        """Advance all vehicles by ``dt_s`` at the given speeds (m/s, shape (N,))."""
+        v = speed_mps
+        if not (isinstance(v, np.ndarray) and v.shape == (self.n,)):
+            v = np.broadcast_to(np.asarray(v, float), (self.n,))
+        self._speed = v
+        every = self._uniform_every
+        if every:
+            if self.step_count % every == 0:
+                self._perceive(self._all, v)
+        else:
+            due = (self.step_count % self.perception_every) == 0
+            if due.all():
+                self._perceive(self._all, v)
+            elif due.any():
+                idx = np.flatnonzero(due)
+                self._perceive(idx, v[idx])
+        self._update_extra()
+        delta = self.driver.step(self.e_near, self.e_far)
+        self.vehicle.step(delta, v)
+        self.s_m = self.s_m + v * self.dt_s
+        self.step_count += 1
+
+    @property
+    def steering_wheel_deg(self) -> np.ndarray:
+        """Steering wheel angles (deg, positive left), shape (N,)."""
+        return self.driver.steering_wheel_deg

@@ -1,0 +1,182 @@
+"""Near and far visual angles (seed eq. 26-29, 32), for many vehicles at once.
+
+Conventions: an angle is the bearing of a point relative to the vehicle's longitudinal
+axis, counter-clockwise (to the left) positive, in rad; the driver steers toward it. The
+eye is taken at the centre of gravity, the point logs record, so angles computed from a
+log (calibration) and in closed loop (simulation, SUMO) are the same function.
+
+- Near point: the lane centre at ``near_distance_m`` of arc length ahead of the vehicle's
+  projection (Salvucci & Gray's near point).
+- Far point: the tangent point of the inner lane edge, searched between 20 m and
+  ``far_preview_s * v`` ahead (Salvucci's implementation); on a straight, where the inner
+  edge has no tangent point in that range, the vanishing point (the lane centre at the end
+  of the range). Where a tangent point appears at the far end of the range the far point
+  moves from the vanishing point to it over the last quarter of the range, so the far
+  angle is continuous.
+
+Exact angles are the bearings of those points on the polylines (eq. 26-27 generalised);
+linear angles are eq. 28-29: ``theta_n = -d/Dn - dpsi + kappa Dn / 2`` and, at a tangent
+point at distance Dfar, ``theta_f = sign * Dfar / R_v - dpsi`` with R_v the vehicle's
+radius about the curve centre (eq. 29, Dfar/R), or ``-d/D - dpsi`` at the vanishing point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .road import RoadLines
+
+#: Closest distance of the tangent-point search (m), as in Salvucci's implementation.
+TANGENT_MIN_DISTANCE_M = 20.0
+#: Curvature below which the road ahead counts as straight (1/m): radius 20 km.
+STRAIGHT_CURVATURE = 5e-5
+_COARSE = 40
+_U = np.linspace(0.0, 1.0, _COARSE)
+
+
+def wrap_angle(a):
+    """Wrap angles to (-pi, pi] (rad)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass
+class Angles:
+    """Perceived angles and the geometry behind them; every array has shape (N,).
+
+    Attributes
+    ----------
+    s_m, d_m : arc length and lateral offset of the centre of gravity (m).
+    dpsi_rad : heading error: yaw minus the lane heading at s (rad).
+    kappa : lane curvature at s (1/m).
+    near_rad, far_rad : exact near and far angles (rad).
+    near_lin_rad, far_lin_rad : linearised near and far angles (rad, eq. 28-29).
+    far_distance_m : distance from the eye to the far point (m).
+    tangent_weight : 1 where the far point is a tangent point, 0 at the vanishing point.
+    side : +1 when the road ahead bends left, -1 right, 0 straight.
+    far_s_m : arc length of the far point (m).
+    near_x_m, near_y_m, far_x_m, far_y_m : world positions of the near and far points (m).
+    """
+
+    s_m: np.ndarray
+    d_m: np.ndarray
+    dpsi_rad: np.ndarray
+    kappa: np.ndarray
+    near_rad: np.ndarray
+    far_rad: np.ndarray
+    near_lin_rad: np.ndarray
+    far_lin_rad: np.ndarray
+    far_distance_m: np.ndarray
+    tangent_weight: np.ndarray
+    side: np.ndarray
+    far_s_m: np.ndarray
+    near_x_m: np.ndarray
+    near_y_m: np.ndarray
+    far_x_m: np.ndarray
+    far_y_m: np.ndarray
+
+
+def _bearing(px, py, x, y, yaw):
+    dx, dy = px - x, py - y
+    return wrap_angle(np.arctan2(dy, dx) - yaw), np.hypot(dx, dy)
+
+
+def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_preview_s,
+             s_hint=None, hint_is_close: bool = False) -> Angles:
+    """Near and far angles for N vehicles.
+
+    Parameters
+    ----------
+    lines : RoadLines
+        The reference lines.
+    line : array of int, shape (N,)
+        Line id of each vehicle.
+    x, y, yaw : array, shape (N,)
+        Centre-of-gravity pose (m, m, rad).
+    speed_mps : array, shape (N,)
+        Speeds (m/s); set the far search range ``far_preview_s * v``.
+    near_distance_m, far_preview_s : float or array, shape (N,)
+        Near point distance (m) and far preview time (s).
+    s_hint : array, shape (N,), optional
+        Guess of each vehicle's arc length (m) for a cheap projection.
+    hint_is_close : bool
+        The hint is within a few metres (tracked vehicles); see RoadLines.project.
+    """
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    yaw = np.asarray(yaw, float)
+    n = x.shape[0]
+    line, v, Dn, Tp = (a if isinstance(a, np.ndarray) and a.shape == (n,) else
+                       np.broadcast_to(np.asarray(a, dt), (n,))
+                       for a, dt in ((line, int), (speed_mps, float), (near_distance_m, float),
+                                     (far_preview_s, float)))
+    s, d = lines.project(line, x, y, s_hint, hint_is_close=hint_is_close)
+
+    # one lookup for: the vehicle's own frame, the near point, the vanishing point and the
+    # coarse tangent-point search along the edge
+    dmin = TANGENT_MIN_DISTANCE_M
+    dmax = np.maximum(Tp * v, dmin + 10.0)
+    dist = dmin + (dmax - dmin)[:, None] * _U[None, :]
+    q = np.concatenate([s[:, None], (s + Dn)[:, None], (s + dmax)[:, None], s[:, None] + dist], axis=1)
+    L2 = line[:, None]
+    qx, qy, qh, qk, qw = lines.frame(L2, q)
+    h, kap = qh[:, 0], qk[:, 0]
+    dpsi = wrap_angle(yaw - h)
+    near, _ = _bearing(qx[:, 1], qy[:, 1], x, y, yaw)
+    near_lin = -d / Dn - dpsi + kap * Dn / 2.0
+    v_bear, v_range = _bearing(qx[:, 2], qy[:, 2], x, y, yaw)
+    v_s = s + dmax
+    far_lin_v = -d / dmax - dpsi + qk[:, 2] * dmax / 2.0
+
+    cx, cy, ch, ck, cw = qx[:, 3:], qy[:, 3:], qh[:, 3:], qk[:, 3:], qw[:, 3:]
+    kmean = ck.mean(axis=1)
+    side = np.where(np.abs(kmean) > STRAIGHT_CURVATURE, np.sign(kmean), 0.0)
+    off = 0.5 * cw * side[:, None]
+    ex, ey = cx - off * np.sin(ch), cy + off * np.cos(ch)
+    b, rng = _bearing(ex, ey, x[:, None], y[:, None], yaw[:, None])
+    sb = side[:, None] * b
+    j = np.argmin(sb, axis=1)
+    rows = np.arange(n)
+    interior = (side != 0) & (j > 0) & (j < _COARSE - 1)
+    jc = np.minimum(np.maximum(j, 1), _COARSE - 2)
+    y0, y1, y2 = sb[rows, jc - 1], sb[rows, jc], sb[rows, jc + 1]
+    denom = y0 - 2.0 * y1 + y2
+    safe = np.abs(denom) > 1e-15
+    delta = np.where(safe, 0.5 * (y0 - y2) / np.where(safe, denom, 1.0), 0.0)
+    delta = np.minimum(np.maximum(delta, -1.0), 1.0)
+    # parabolic estimate of the extreme bearing and of its distance
+    step = (dmax - dmin) / (_COARSE - 1)
+    t_dist = dist[rows, jc] + delta * step
+    r0, r1, r2 = rng[rows, jc - 1], rng[rows, jc], rng[rows, jc + 1]
+    t_range = r1 + 0.5 * delta * (r2 - r0) + 0.5 * delta * delta * (r0 - 2 * r1 + r2)
+    t_s = s + t_dist
+    k_t = ck[rows, jc]
+    # tangent point position: the edge sample at the parabolic optimum
+    t_x = ex[rows, jc] + delta * 0.5 * (ex[rows, jc + 1] - ex[rows, jc - 1])
+    t_y = ey[rows, jc] + delta * 0.5 * (ey[rows, jc + 1] - ey[rows, jc - 1])
+    # fade in over the last quarter of the range so the far point moves continuously
+    wt = np.minimum(np.maximum((dmax - t_dist) / (0.25 * (dmax - dmin)), 0.0), 1.0)
+    wt = np.where(interior, wt * wt * (3.0 - 2.0 * wt), 0.0)
+    fx = wt * t_x + (1.0 - wt) * qx[:, 2]
+    fy = wt * t_y + (1.0 - wt) * qy[:, 2]
+    far, far_dist = _bearing(fx, fy, x, y, yaw)
+    far_s = wt * t_s + (1.0 - wt) * v_s
+
+    # linear far angle: eq. 29 at the tangent point, Dfar / R_v, R_v the vehicle radius
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_v = np.where(np.abs(k_t) > 0, 1.0 / np.abs(k_t) - side * d, np.inf)
+    far_lin_t = side * t_range / r_v - dpsi
+    far_lin = wt * far_lin_t + (1.0 - wt) * far_lin_v
+    return Angles(s, d, dpsi, kap, near, far, near_lin, far_lin, far_dist, wt, side, far_s,
+                  qx[:, 1], qy[:, 1], fx, fy)
+
+
+def tangent_distance(radius_m, inner_radius_m):
+    """Distance to the tangent point of a circle of radius R0 seen from radius R (eq. 32).
+
+    ``Dfar = sqrt(R^2 - R0^2)`` (m).
+    """
+    R = np.asarray(radius_m, float)
+    R0 = np.asarray(inner_radius_m, float)
+    return np.sqrt(R * R - R0 * R0)

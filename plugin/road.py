@@ -1,0 +1,420 @@
+"""Reference lines: lane centre polylines with arc length, heading, curvature and edges.
+
+A reference line is the centre line of the lane a driver keeps, given as a polyline in a
+planar frame (for SUMO: network coordinates). It is stored on a uniform arc-length grid
+(``spacing_m``, default 1 m) so that many vehicles can be queried at once with array
+indexing. Positions between grid points are interpolated linearly (the grid points lie on
+the polyline); the heading is interpolated between the directions of the polyline's
+segments (so it is continuous), and the signed curvature is the polyline's turning angle
+per length at each vertex (exact for a finely sampled circular arc).
+
+Frenet coordinates: ``s`` is the arc length along the line (m), ``d`` the lateral offset,
+positive to the left of the direction of travel (m). :meth:`RoadLines.point_at` and
+:meth:`RoadLines.project` are inverse to each other. Beyond either end the line is
+extended straight along its end heading.
+
+:class:`RoadLines` holds many lines in one set of arrays (each vehicle refers to a line by
+an integer id); :class:`ReferenceLine` is one line with the same methods.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import RoadError
+
+
+def _clean_polyline(points, where: str) -> np.ndarray:
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise RoadError(f"{where}: a reference line needs an (N, 2) array of points, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise RoadError(f"{where}: reference line has non-finite coordinates")
+    keep = np.ones(len(pts), bool)
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    keep[1:] = seg > 1e-3
+    pts = pts[keep]
+    if len(pts) < 2 or np.hypot(*(pts[-1] - pts[0])) < 1e-3 and len(pts) < 3:
+        raise RoadError(f"{where}: reference line is shorter than 1 mm; give at least two distinct points")
+    return pts
+
+
+class RoadLines:
+    """Many reference lines on uniform arc-length grids, queried in bulk.
+
+    Parameters
+    ----------
+    spacing_m : float
+        Grid spacing along every line (m).
+    """
+
+    def __init__(self, spacing_m: float = 1.0) -> None:
+        if not spacing_m > 0:
+            raise RoadError(f"RoadLines: spacing_m must be positive, got {spacing_m}")
+        self.spacing_m = float(spacing_m)
+        self._parts: list[dict] = []
+        self._build()
+
+    # ----------------------------------------------------------------- construction
+    def add(self, points, lane_width_m=4.0, name: str = "") -> int:
+        """Add a lane centre polyline; returns its line id.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 2)
+            Polyline vertices (m), in driving order.
+        lane_width_m : float or array_like, shape (N,)
+            Lane width (m), constant or per vertex.
+        name : str
+            A label used in error messages.
+        """
+        where = name or f"line {len(self._parts)}"
+        pts = _clean_polyline(points, where)
+        width = np.asarray(lane_width_m, dtype=float)
+        if width.ndim == 0:
+            width = np.full(len(np.asarray(points)), float(width))
+        if width.shape[0] != len(np.asarray(points)):
+            raise RoadError(f"{where}: lane_width_m has {width.shape[0]} values for {len(points)} points")
+        # keep widths aligned with the cleaned vertices
+        raw = np.asarray(points, float)
+        keep = np.ones(len(raw), bool)
+        keep[1:] = np.hypot(*np.diff(raw, axis=0).T) > 1e-3
+        width = width[keep]
+        if not np.all(np.isfinite(width)) or np.any(width <= 0):
+            raise RoadError(f"{where}: lane width must be positive and finite")
+        self._parts.append(self._grid(pts, width))
+        self._build()
+        return len(self._parts) - 1
+
+    def _grid(self, pts: np.ndarray, width: np.ndarray) -> dict:
+        ds = self.spacing_m
+        seg = np.diff(pts, axis=0)
+        seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        s_vert = np.concatenate([[0.0], np.cumsum(seg_len)])
+        length = s_vert[-1]
+        seg_heading = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+        # heading: linear between segment midpoints; curvature: turning angle per length at
+        # each vertex, spread over the half segments around it
+        s_mid = 0.5 * (s_vert[:-1] + s_vert[1:])
+        if len(seg_len) > 1:
+            turn = np.diff(seg_heading)
+            half = 0.5 * (seg_len[:-1] + seg_len[1:])
+            kappa_vert = turn / half
+        else:
+            kappa_vert = np.zeros(0)
+        n = max(int(np.floor(length / ds)) + 1, 2)
+        s = np.arange(n) * ds
+        if s[-1] < length - 1e-9:
+            s = np.append(s, length)
+        x = np.interp(s, s_vert, pts[:, 0])
+        y = np.interp(s, s_vert, pts[:, 1])
+        h = np.interp(s, s_mid, seg_heading)
+        if kappa_vert.size:
+            # piecewise-constant curvature between segment midpoints (consistent with h)
+            idx = np.clip(np.searchsorted(s_mid, s, side="right") - 1, 0, len(s_mid) - 1)
+            k = np.where((s >= s_mid[0]) & (s <= s_mid[-1]), kappa_vert[np.clip(idx, 0, kappa_vert.size - 1)], 0.0)
+        else:
+            k = np.zeros_like(s)
+        w = np.interp(s, s_vert, width)
+        return {"s": s, "x": x, "y": y, "h": h, "k": k, "w": w, "length": length,
+                "vertices": pts}
+
+    def _build(self) -> None:
+        parts = self._parts
+        if not parts:
+            self.offset = np.zeros(0, int)
+            self.count = np.zeros(0, int)
+            self.length = np.zeros(0)
+            self.S = self.X = self.Y = self.H = self.K = self.W = np.zeros(0)
+            return
+        self.count = np.array([len(p["s"]) for p in parts])
+        self.offset = np.concatenate([[0], np.cumsum(self.count)[:-1]])
+        self.length = np.array([p["length"] for p in parts])
+        for key, attr in (("s", "S"), ("x", "X"), ("y", "Y"), ("h", "H"), ("k", "K"), ("w", "W")):
+            setattr(self, attr, np.concatenate([p[key] for p in parts]))
+        self._trees = [None] * len(parts)
+
+    def __len__(self) -> int:
+        return len(self._parts)
+
+    def vertices(self, line: int) -> np.ndarray:
+        """The cleaned input polyline of a line, shape (N, 2)."""
+        return self._parts[line]["vertices"]
+
+    def grid(self, line: int) -> dict:
+        """Grid arrays of one line: s, x, y, h (heading), k (curvature), w (width)."""
+        p = self._parts[line]
+        return {k: p[k] for k in ("s", "x", "y", "h", "k", "w")}
+
+    # ----------------------------------------------------------------- lookups
+    def _locate(self, line, s):
+        """Grid index, fraction and overshoot beyond the ends for (line, s)."""
+        line = np.asarray(line, dtype=int)
+        s = np.asarray(s, dtype=float)
+        L = self.length[line]
+        sc = np.minimum(np.maximum(s, 0.0), L)
+        extra = s - sc
+        n2 = self.count[line] - 2
+        i = np.maximum(np.minimum((sc * (1.0 / self.spacing_m)).astype(int), n2), 0)
+        g = self.offset[line] + i
+        s0 = self.S[g]
+        f = np.minimum(np.maximum((sc - s0) / (self.S[g + 1] - s0), 0.0), 1.0)
+        return g, f, extra
+
+    def frame(self, line, s):
+        """Everything about the line at arc lengths s in one lookup.
+
+        Returns
+        -------
+        x, y : ndarray
+            Point of the line (m), extended straight beyond the ends.
+        heading : ndarray
+            Heading (rad).
+        kappa : ndarray
+            Signed curvature (1/m), 0 beyond the ends.
+        width : ndarray
+            Lane width (m).
+        """
+        g, f, extra = self._locate(line, s)
+        X, Y, H = self.X, self.Y, self.H
+        h = H[g] + f * (H[g + 1] - H[g])
+        c, sn = np.cos(h), np.sin(h)
+        x = X[g] + f * (X[g + 1] - X[g]) + extra * c
+        y = Y[g] + f * (Y[g + 1] - Y[g]) + extra * sn
+        k = np.where(f < 0.5, self.K[g], self.K[g + 1])
+        k = np.where(extra != 0.0, 0.0, k)
+        w = self.W[g] + f * (self.W[g + 1] - self.W[g])
+        return x, y, h, k, w
+
+    def heading_at(self, line, s) -> np.ndarray:
+        """Heading of the line at arc length s (rad, mathematical convention, unwrapped)."""
+        g, f, _ = self._locate(line, s)
+        return self.H[g] + f * (self.H[g + 1] - self.H[g])
+
+    def curvature_at(self, line, s) -> np.ndarray:
+        """Signed curvature at s (1/m, positive for a left turn)."""
+        g, f, extra = self._locate(line, s)
+        k = np.where(f < 0.5, self.K[g], self.K[g + 1])
+        return np.where(extra != 0.0, 0.0, k)
+
+    def width_at(self, line, s) -> np.ndarray:
+        """Lane width at s (m)."""
+        g, f, _ = self._locate(line, s)
+        return self.W[g] + f * (self.W[g + 1] - self.W[g])
+
+    def point_at(self, line, s, d=0.0):
+        """World point at Frenet coordinates (s, d).
+
+        Parameters
+        ----------
+        line : int or array of int
+        s : array_like
+            Arc length (m); beyond the ends the line continues straight.
+        d : array_like
+            Lateral offset, positive left (m).
+
+        Returns
+        -------
+        x, y : ndarray
+        """
+        x, y, h, _, _ = self.frame(line, s)
+        return x - d * np.sin(h), y + d * np.cos(h)
+
+    def project(self, line, x, y, s_hint=None, window_m: float = 8.0, hint_is_close: bool = False):
+        """Frenet coordinates (s, d) of world points.
+
+        Parameters
+        ----------
+        line : int or array of int
+        x, y : array_like
+            World points (m).
+        s_hint : array_like or None
+            A guess of s for each point (m): the search looks only within ``window_m`` of
+            it (cheap; use it when tracking vehicles). Without a hint, the nearest grid point
+            of the whole line starts the search.
+        window_m : float
+            Half width of the hinted search window (m).
+        hint_is_close : bool
+            The hint is within a few metres (a tracked vehicle): refine it directly and
+            search the window only where that does not converge.
+
+        Returns
+        -------
+        s, d : ndarray
+            Arc length (m) and signed lateral offset (m, positive left).
+        """
+        x = np.asarray(x, float)
+        y = np.asarray(y, float)
+        line = np.broadcast_to(np.asarray(line, int), x.shape)
+        if s_hint is None:
+            s0 = self._window_search(line, x, y, self._nearest_s(line, x, y), window_m)
+        elif hint_is_close:
+            s0 = np.broadcast_to(np.asarray(s_hint, float), x.shape)
+        else:
+            s0 = self._window_search(line, x, y, np.broadcast_to(np.asarray(s_hint, float), x.shape), window_m)
+        s, d, resid = self._newton(line, x, y, s0)
+        if hint_is_close:
+            bad = np.abs(resid) > 1e-4
+            if bad.any():
+                sb = self._window_search(line[bad], x[bad], y[bad], s0[bad], window_m)
+                s_b, d_b, _ = self._newton(line[bad], x[bad], y[bad], sb)
+                s, d = s.copy(), d.copy()
+                s[bad], d[bad] = s_b, d_b
+        return s, d
+
+    def _newton(self, line, x, y, s):
+        """Refine s so that point_at(s) is the foot of the normal through (x, y)."""
+        for it in range(3):
+            px_, py_, h, k, _ = self.frame(line, s)
+            c, sn = np.cos(h), np.sin(h)
+            rx, ry = x - px_, y - py_
+            d = ry * c - rx * sn
+            along = rx * c + ry * sn
+            if it == 2:
+                return s, d, along
+            s = s + along / np.maximum(1.0 - k * d, 0.2)
+
+    def _window_search(self, line, x, y, s_hint, window_m):
+        """Nearest point of the polyline within window_m of the hint (chord distance)."""
+        ds = self.spacing_m
+        w = int(np.ceil(window_m / ds))
+        n = self.count[line]
+        i0 = np.clip(np.floor(np.clip(s_hint, 0, self.length[line]) / ds).astype(int), 0, n - 2)
+        cand = i0[..., None] + np.arange(-w, w + 1)
+        cand = np.clip(cand, 0, (n - 2)[..., None])
+        g = self.offset[line][..., None] + cand
+        ax, ay = self.X[g], self.Y[g]
+        bx, by = self.X[g + 1], self.Y[g + 1]
+        ex, ey = bx - ax, by - ay
+        seg2 = ex * ex + ey * ey
+        px, py = x[..., None] - ax, y[..., None] - ay
+        t = (px * ex + py * ey) / seg2
+        # allow running off the ends of the line (straight extension)
+        first = cand == 0
+        last = cand == (n - 2)[..., None]
+        t = np.where(first, np.minimum(t, 1.0), np.maximum(t, 0.0))
+        t = np.where(last, np.maximum(t, 0.0), t)
+        t = np.where(~first & ~last, np.clip(t, 0.0, 1.0), t)
+        dx, dy = px - t * ex, py - t * ey
+        dist2 = dx * dx + dy * dy
+        j = np.argmin(dist2, axis=-1)[..., None]
+        gj = np.take_along_axis(g, j, -1)[..., 0]
+        tj = np.take_along_axis(t, j, -1)[..., 0]
+        return self.S[gj] + tj * (self.S[gj + 1] - self.S[gj])
+
+    def _nearest_s(self, line, x, y) -> np.ndarray:
+        from scipy.spatial import cKDTree
+
+        out = np.empty(x.shape)
+        flat_line = line.ravel()
+        fx, fy = x.ravel(), y.ravel()
+        res = out.ravel()
+        for lid in np.unique(flat_line):
+            if self._trees[lid] is None:
+                a, b = self.offset[lid], self.offset[lid] + self.count[lid]
+                self._trees[lid] = cKDTree(np.column_stack([self.X[a:b], self.Y[a:b]]))
+            sel = flat_line == lid
+            _, idx = self._trees[lid].query(np.column_stack([fx[sel], fy[sel]]))
+            res[sel] = self.S[self.offset[lid] + idx]
+        return res.reshape(x.shape)
+
+    def smoothed_curvature(self, line: int, window_m: float) -> np.ndarray:
+        """Curvature of one line on its grid, averaged over a centred window (1/m)."""
+        p = self._parts[line]
+        k = p["k"]
+        n = max(int(round(window_m / self.spacing_m)), 1)
+        if n <= 1:
+            return k.copy()
+        kernel = np.ones(n) / n
+        pad = n // 2
+        kp = np.pad(k, (pad, n - 1 - pad), mode="edge")
+        return np.convolve(kp, kernel, mode="valid")
+
+
+class ReferenceLine:
+    """One lane centre line, with the queries of :class:`RoadLines` without a line id.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        Lane centre polyline (m), in driving order.
+    lane_width_m : float or array_like
+        Lane width (m).
+    spacing_m : float
+        Grid spacing (m).
+    """
+
+    def __init__(self, points, lane_width_m=4.0, spacing_m: float = 1.0, name: str = "") -> None:
+        self.lines = RoadLines(spacing_m)
+        self.id = self.lines.add(points, lane_width_m, name=name)
+
+    @property
+    def length_m(self) -> float:
+        """Arc length of the line (m)."""
+        return float(self.lines.length[self.id])
+
+    @property
+    def grid(self) -> dict:
+        """Grid arrays: s, x, y, h (heading), k (curvature), w (width)."""
+        return self.lines.grid(self.id)
+
+    def point_at(self, s, d=0.0):
+        return self.lines.point_at(self.id, s, d)
+
+    def heading_at(self, s):
+        return self.lines.heading_at(self.id, s)
+
+    def curvature_at(self, s):
+        return self.lines.curvature_at(self.id, s)
+
+    def width_at(self, s):
+        return self.lines.width_at(self.id, s)
+
+    def project(self, x, y, s_hint=None, window_m: float = 8.0):
+        return self.lines.project(self.id, x, y, s_hint, window_m)
+
+    def edges(self, s):
+        """Left and right lane edge points at s: ``(xl, yl), (xr, yr)`` (m)."""
+        w = self.width_at(s)
+        return self.point_at(s, 0.5 * w), self.point_at(s, -0.5 * w)
+
+    def smoothed_curvature(self, window_m: float) -> np.ndarray:
+        return self.lines.smoothed_curvature(self.id, window_m)
+
+
+def arc_polyline(radius_m: float, length_m: float, step_m: float = 1.0, left: bool = True,
+                 start=(0.0, 0.0), heading_rad: float = 0.0) -> np.ndarray:
+    """Points of a circular arc (for tests and examples), shape (N, 2)."""
+    n = max(int(np.ceil(length_m / step_m)), 1)
+    th = np.linspace(0.0, length_m / radius_m, n + 1)
+    sign = 1.0 if left else -1.0
+    cx = start[0] - sign * radius_m * np.sin(heading_rad)
+    cy = start[1] + sign * radius_m * np.cos(heading_rad)
+    ang = heading_rad - sign * np.pi / 2 + sign * th
+    return np.column_stack([cx + radius_m * np.cos(ang), cy + radius_m * np.sin(ang)])
+
+
+def sections_polyline(sections, step_m: float = 1.0, start=(0.0, 0.0), heading_rad: float = 0.0) -> np.ndarray:
+    """A polyline from (kind, length_m, signed_radius_m) sections: straights and arcs.
+
+    ``signed_radius_m`` is positive for left curves, negative for right ones and ignored
+    (use 0) for straights. Used for synthetic test roads.
+    """
+    pts = [np.asarray(start, float)[None, :]]
+    x, y, h = float(start[0]), float(start[1]), float(heading_rad)
+    for kind, length, radius in sections:
+        n = max(int(np.ceil(length / step_m)), 1)
+        u = np.linspace(0.0, length, n + 1)[1:]
+        if kind == "straight" or radius == 0:
+            px = x + u * np.cos(h)
+            py = y + u * np.sin(h)
+            h_end = h
+        else:
+            k = 1.0 / radius
+            th = h + k * u
+            px = x + (np.sin(th) - np.sin(h)) / k
+            py = y - (np.cos(th) - np.cos(h)) / k
+            h_end = h + k * length
+        pts.append(np.column_stack([px, py]))
+        x, y, h = px[-1], py[-1], h_end
+    return np.concatenate(pts)

@@ -1,0 +1,318 @@
+"""Linear single-track (bicycle) vehicle model of the seed study (eq. 20-23, 31).
+
+Lateral dynamics: sideslip angle beta (rad) and yaw rate r (rad/s), input the front wheel
+angle delta_f (rad), at the vehicle's own speed v (m/s)::
+
+    d/dt [beta, r] = A(v) [beta, r] + B(v) delta_f
+
+    a11 = -(Cf + Cr) / (m v)          a12 = -1 + (Cr lr - Cf lf) / (m v^2)
+    a21 = (Cr lr - Cf lf) / Iz        a22 = -(Cr lr^2 + Cf lf^2) / (Iz v)
+    b1  = Cf / (m v)                  b2  = Cf lf / Iz
+
+The road-frame extension (eq. 23) adds the heading error dpsi and the lateral offset d of
+the centre of gravity, with road curvature kappa as disturbance::
+
+    d/dt dpsi = r - v kappa,      d/dt d = v (beta + dpsi)
+
+(the seed's row ``v, l_n, v, 0`` tracks the offset at the look-ahead point; NLK tracks the
+centre of gravity, which is what logs record). :func:`road_frame_ss` builds that model with
+python-control for analysis; :class:`VehicleFleet` steps many vehicles in the plane with the
+exact zero-order-hold discretisation of (beta, r) and integrates the global pose
+(x, y, yaw), so a vehicle can drive any road, not only the linearised road frame.
+
+Below ``VehicleParams.kinematic_speed_mps`` the dynamic model is singular (1/v); the fleet
+then uses the kinematic bicycle: beta = lr/L tan(delta_f), r = v tan(delta_f) / L.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .params import check_ranges, param
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Single-track vehicle parameters; defaults are the seed's Table 2.2.
+
+    The seed's table prints the cornering stiffnesses in N/deg; only N/rad is physically
+    plausible for a passenger-car axle, so they are taken as N/rad here.
+
+    Attributes
+    ----------
+    mass_kg : float
+        Vehicle mass m (kg).
+    yaw_inertia_kgm2 : float
+        Yaw moment of inertia Iz (kg m^2).
+    cg_to_front_m, cg_to_rear_m : float
+        Distances lf, lr from the centre of gravity to the front and rear axle (m).
+    cornering_stiffness_front_npr, cornering_stiffness_rear_npr : float
+        Axle cornering stiffnesses Cf, Cr (N/rad).
+    steering_ratio : float
+        Steering-wheel angle / front-wheel angle (-).
+    max_steering_wheel_deg : float
+        Steering-wheel angle limit (deg, symmetric).
+    max_steering_wheel_rate_degps : float
+        Steering-wheel rate limit (deg/s).
+    width_m, length_m : float
+        Body width and length (m), for road-edge checks and SUMO placement.
+    kinematic_speed_mps : float
+        Below this speed (m/s) the kinematic bicycle model replaces the dynamic one.
+    """
+
+    mass_kg: float = param(1890.0, "kg", 100.0, 60000.0)
+    yaw_inertia_kgm2: float = param(2400.0, "kg m^2", 10.0, 1e6)
+    cg_to_front_m: float = param(1.185, "m", 0.1, 10.0)
+    cg_to_rear_m: float = param(1.106, "m", 0.1, 10.0)
+    cornering_stiffness_front_npr: float = param(76637.8, "N/rad", 1e3, 2e6)
+    cornering_stiffness_rear_npr: float = param(97539.1, "N/rad", 1e3, 2e6)
+    steering_ratio: float = param(16.0, "-", 1.0, 60.0)
+    max_steering_wheel_deg: float = param(540.0, "deg", 1.0, 1440.0)
+    max_steering_wheel_rate_degps: float = param(800.0, "deg/s", 1.0, 5000.0)
+    width_m: float = param(1.8, "m", 0.3, 4.0)
+    length_m: float = param(4.6, "m", 0.5, 25.0)
+    kinematic_speed_mps: float = param(3.0, "m/s", 0.1, 10.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+    @property
+    def wheelbase_m(self) -> float:
+        """Wheelbase L = lf + lr (m)."""
+        return self.cg_to_front_m + self.cg_to_rear_m
+
+    @property
+    def understeer_gradient(self) -> float:
+        """Understeer gradient K = m/L (lr/Cf - lf/Cr) in rad per (m/s^2)."""
+        m, L = self.mass_kg, self.wheelbase_m
+        return m / L * (self.cg_to_rear_m / self.cornering_stiffness_front_npr
+                        - self.cg_to_front_m / self.cornering_stiffness_rear_npr)
+
+    def yaw_rate_gain(self, speed_mps: float) -> float:
+        """Steady-state yaw-rate gain r/delta_f = v / (L + K v^2) (1/s)."""
+        v = float(speed_mps)
+        return v / (self.wheelbase_m + self.understeer_gradient * v * v)
+
+    def replace(self, **changes: float) -> "VehicleParams":
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _as_arrays(params) -> dict[str, np.ndarray]:
+    """Field values of one VehicleParams or a sequence of them, as arrays."""
+    if isinstance(params, VehicleParams):
+        params = [params]
+    return {f.name: np.array([getattr(p, f.name) for p in params], dtype=float)
+            for f in dataclasses.fields(VehicleParams)}
+
+
+def lateral_matrices(params, speed_mps):
+    """Continuous-time (A, B) of the (beta, r) single-track model (eq. 20).
+
+    Parameters
+    ----------
+    params : VehicleParams or dict of arrays
+        One vehicle, or a dict of per-vehicle parameter arrays of shape (N,).
+    speed_mps : float or array_like, shape (N,)
+        Speeds (m/s), strictly positive.
+
+    Returns
+    -------
+    A : ndarray, shape (N, 2, 2)
+    B : ndarray, shape (N, 2)
+    """
+    p = _as_arrays(params) if isinstance(params, VehicleParams) else params
+    v = np.atleast_1d(np.asarray(speed_mps, dtype=float))
+    m, J = p["mass_kg"], p["yaw_inertia_kgm2"]
+    lf, lr = p["cg_to_front_m"], p["cg_to_rear_m"]
+    cf, cr = p["cornering_stiffness_front_npr"], p["cornering_stiffness_rear_npr"]
+    n = np.broadcast(v, m).shape
+    A = np.empty(n + (2, 2))
+    A[..., 0, 0] = -(cf + cr) / (m * v)
+    A[..., 0, 1] = -1.0 + (cr * lr - cf * lf) / (m * v * v)
+    A[..., 1, 0] = (cr * lr - cf * lf) / J
+    A[..., 1, 1] = -(cr * lr * lr + cf * lf * lf) / (J * v)
+    B = np.empty(n + (2,))
+    B[..., 0] = cf / (m * v)
+    B[..., 1] = cf * lf / J
+    return A, B
+
+
+def discretize_zoh(A: np.ndarray, B: np.ndarray, dt_s: float):
+    """Exact zero-order-hold discretisation of many small systems at once.
+
+    Parameters
+    ----------
+    A : ndarray, shape (N, n, n)
+    B : ndarray, shape (N, n)
+    dt_s : float
+        Step (s).
+
+    Returns
+    -------
+    Ad : ndarray, shape (N, n, n)
+    Bd : ndarray, shape (N, n)
+        ``x[k+1] = Ad x[k] + Bd u[k]`` with u held over the step.
+    """
+    N, n = B.shape
+    M = np.zeros((N, n + 1, n + 1))
+    M[:, :n, :n] = A * dt_s
+    M[:, :n, n] = B * dt_s
+    E = scipy.linalg.expm(M)
+    return E[:, :n, :n], E[:, :n, n]
+
+
+def single_track_ss(params: VehicleParams, speed_mps: float):
+    """The (beta, r) model as a python-control StateSpace (input delta_f, outputs beta, r)."""
+    import control
+
+    A, B = lateral_matrices(params, speed_mps)
+    return control.ss(A[0], B[0].reshape(2, 1), np.eye(2), np.zeros((2, 1)),
+                      states=["beta", "r"], inputs=["delta_f"], outputs=["beta", "r"])
+
+
+def road_frame_ss(params: VehicleParams, speed_mps: float, near_distance_m: float = 7.5,
+                  far_distance_m: float | None = None):
+    """The road-frame model of eq. 23/31 as a python-control StateSpace.
+
+    States ``[beta, r, dpsi, d]``; inputs ``[delta_f, kappa]`` (rad, 1/m); outputs
+    ``[theta_near, theta_far, d, dpsi]``. The angles are the linearised bearings of points
+    of the lane centre at ``near_distance_m`` and ``far_distance_m`` (default 4 s of
+    travel) ahead, counter-clockwise positive (see :mod:`nlk.plugin.perception`):
+    ``theta = -d/D - dpsi + kappa D / 2``. Eq. 31 prints the far row with -1 on dpsi where
+    eq. 30 has +1; the geometry gives one sign for both rows, as here.
+    """
+    import control
+
+    v = float(speed_mps)
+    Df = 4.0 * v if far_distance_m is None else float(far_distance_m)
+    Dn = float(near_distance_m)
+    A2, B2 = lateral_matrices(params, v)
+    A = np.zeros((4, 4))
+    A[:2, :2] = A2[0]
+    A[2, 1] = 1.0
+    A[3, 0] = v
+    A[3, 2] = v
+    B = np.zeros((4, 2))
+    B[:2, 0] = B2[0]
+    B[2, 1] = -v
+    C = np.array([[0.0, 0.0, -1.0, -1.0 / Dn],
+                  [0.0, 0.0, -1.0, -1.0 / Df],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [0.0, 0.0, 1.0, 0.0]])
+    D = np.array([[0.0, Dn / 2.0], [0.0, Df / 2.0], [0.0, 0.0], [0.0, 0.0]])
+    return control.ss(A, B, C, D, states=["beta", "r", "dpsi", "d"],
+                      inputs=["delta_f", "kappa"],
+                      outputs=["theta_near", "theta_far", "d", "dpsi"])
+
+
+class VehicleFleet:
+    """Many single-track vehicles in the plane, stepped together.
+
+    State per vehicle (arrays of shape (N,)): ``x_m``, ``y_m`` (centre of gravity, m),
+    ``yaw_rad`` (mathematical convention), ``beta_rad`` (sideslip), ``yaw_rate_radps``.
+    Each vehicle has its own parameters and speed; the discretised matrices are cached and
+    recomputed only for vehicles whose speed changed.
+
+    Parameters
+    ----------
+    params : VehicleParams or sequence of VehicleParams
+        One set for all vehicles, or one per vehicle.
+    n : int
+        Number of vehicles.
+    dt_s : float
+        Integration step (s).
+    """
+
+    def __init__(self, params, n: int, dt_s: float) -> None:
+        if isinstance(params, VehicleParams):
+            params = [params] * n
+        params = list(params)
+        if len(params) != n:
+            raise ValueError(f"VehicleFleet: {len(params)} parameter sets for {n} vehicles")
+        self.params = params
+        self.n = n
+        self.dt_s = float(dt_s)
+        self._p = _as_arrays(params)
+        self.x_m = np.zeros(n)
+        self.y_m = np.zeros(n)
+        self.yaw_rad = np.zeros(n)
+        self.beta_rad = np.zeros(n)
+        self.yaw_rate_radps = np.zeros(n)
+        self._v_cached = np.full(n, np.nan)
+        self._Ad = np.zeros((n, 2, 2))
+        self._Bd = np.zeros((n, 2))
+        self._kin_min = float(self._p["kinematic_speed_mps"].min()) if n else 0.0
+
+    _ARRAYS = ("x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps", "_v_cached", "_Ad", "_Bd")
+
+    def take(self, idx) -> "VehicleFleet":
+        """A new fleet with the state of vehicles ``idx`` (in that order)."""
+        idx = np.asarray(idx, int)
+        out = VehicleFleet([self.params[i] for i in idx], len(idx), self.dt_s)
+        for name in self._ARRAYS:
+            setattr(out, name, getattr(self, name)[idx].copy())
+        return out
+
+    @staticmethod
+    def concat(a: "VehicleFleet", b: "VehicleFleet") -> "VehicleFleet":
+        """One fleet holding the vehicles of ``a`` then ``b``."""
+        out = VehicleFleet(list(a.params) + list(b.params), a.n + b.n, a.dt_s)
+        for name in VehicleFleet._ARRAYS:
+            setattr(out, name, np.concatenate([getattr(a, name), getattr(b, name)]))
+        return out
+
+    def set_pose(self, x_m, y_m, yaw_rad, beta_rad=0.0, yaw_rate_radps=0.0) -> None:
+        """Set the pose and lateral state of all vehicles (broadcast)."""
+        n = self.n
+        self.x_m = np.broadcast_to(np.asarray(x_m, float), (n,)).copy()
+        self.y_m = np.broadcast_to(np.asarray(y_m, float), (n,)).copy()
+        self.yaw_rad = np.broadcast_to(np.asarray(yaw_rad, float), (n,)).copy()
+        self.beta_rad = np.broadcast_to(np.asarray(beta_rad, float), (n,)).copy()
+        self.yaw_rate_radps = np.broadcast_to(np.asarray(yaw_rate_radps, float), (n,)).copy()
+
+    def _update_matrices(self, v: np.ndarray) -> None:
+        vk = np.maximum(v, self._p["kinematic_speed_mps"])
+        neq = vk != self._v_cached
+        if neq.any():
+            changed = np.flatnonzero(neq)
+            sub = {k: a[changed] for k, a in self._p.items()}
+            A, B = lateral_matrices(sub, vk[changed])
+            Ad, Bd = discretize_zoh(A, B, self.dt_s)
+            self._Ad[changed] = Ad
+            self._Bd[changed] = Bd
+            self._v_cached[changed] = vk[changed]
+
+    def step(self, delta_f_rad: np.ndarray, speed_mps: np.ndarray) -> None:
+        """Advance all vehicles by one step with front wheel angles and speeds held."""
+        v = speed_mps
+        if not (isinstance(v, np.ndarray) and v.shape == (self.n,)):
+            v = np.broadcast_to(np.asarray(v, float), (self.n,))
+        delta = delta_f_rad
+        self._update_matrices(v)
+        Ad, Bd = self._Ad, self._Bd
+        b0, r0 = self.beta_rad, self.yaw_rate_radps
+        b1 = Ad[:, 0, 0] * b0 + Ad[:, 0, 1] * r0 + Bd[:, 0] * delta
+        r1 = Ad[:, 1, 0] * b0 + Ad[:, 1, 1] * r0 + Bd[:, 1] * delta
+        if v.min() < self._kin_min:
+            slow = v < self._p["kinematic_speed_mps"]
+            L = self._p["cg_to_front_m"] + self._p["cg_to_rear_m"]
+            t = np.tan(delta)
+            b1 = np.where(slow, np.arctan(self._p["cg_to_rear_m"] / L * t), b1)
+            r1 = np.where(slow, v * t / L, r1)
+        dt = self.dt_s
+        yaw_mid = self.yaw_rad + 0.25 * dt * (r0 + r1)
+        course = yaw_mid + 0.5 * (b0 + b1)
+        self.x_m = self.x_m + v * dt * np.cos(course)
+        self.y_m = self.y_m + v * dt * np.sin(course)
+        self.yaw_rad = self.yaw_rad + 0.5 * dt * (r0 + r1)
+        self.beta_rad = b1
+        self.yaw_rate_radps = r1
+
+    def lateral_acceleration(self, speed_mps: np.ndarray) -> np.ndarray:
+        """Lateral acceleration of the centre of gravity v (beta_dot + r) ~ v r (m/s^2)."""
+        return np.asarray(speed_mps, float) * self.yaw_rate_radps

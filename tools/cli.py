@@ -1,0 +1,68 @@
+"""The ``nlk`` command line: a thin layer over the library (no model logic here).
+
+Each subcommand lives in its own module ``nlk.tools.cmd_<name>`` with two functions:
+``add_parser(subparsers)`` and ``run(args) -> int``. Errors a user can cause are
+:class:`~nlk.plugin.errors.NLKError` and print as one line with exit status 2 (``--debug``
+shows the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: Subcommands, in help order; each is the module nlk.tools.cmd_<name>.
+COMMANDS = ("demo", "simulate", "run", "analyze", "calibrate", "network", "bench")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit status 2."""
+
+    def error(self, message: str) -> None:  # noqa: D401
+        self.exit(2, f"nlk: error: {message} (see 'nlk --help')\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="nlk", description="Naturalistic lane keeping for SUMO.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"nlk.tools.cmd_{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"nlk.tools.cmd_{name}":
+                continue
+            raise
+        mod.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    from nlk.plugin.errors import NLKError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except NLKError as exc:
+        if args.debug:
+            raise
+        print(f"nlk {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"nlk {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an internal fault: still one line unless --debug
+        if args.debug:
+            raise
+        print(f"nlk {args.command}: internal error: {exc.__class__.__name__}: {exc} (rerun with --debug)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
