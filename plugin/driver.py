@@ -18,8 +18,8 @@ Desired angles come from the preferred path d*(s) (m, positive left), a lateral 
 built from the curves of the road ahead (:func:`preferred_offset`): swing out before a
 bend, cut toward the apex, exit. The desired near and far angles are the angles of the
 same near and far points seen from the *preferred pose* (on the path at the vehicle's s,
-heading along it): ``theta* = theta(preferred pose)``. At a tangent point the driver keeps
-a share ``a = far_anticipation`` of the far angle as anticipation of the curve,
+heading along it): ``theta* = theta(preferred pose)``. The driver keeps a share
+``a = far_anticipation`` of the far angle as anticipation of the road ahead,
 ``theta_f* = (1 - a) theta_f(preferred pose)``, so ``e_f`` = path feedback + ``a theta_f``
 (Salvucci's law is a = 1). Because the path is computed from the road geometry, a profile
 drives any road.
@@ -45,8 +45,8 @@ class DriverParams:
     near_distance_m : float
         Distance of the near point ahead along the lane (m).
     far_preview_s : float
-        Far preview time (s): the tangent-point search ends at ``far_preview_s * v``,
-        where the vanishing point lies.
+        Far preview time (s): the vanishing point (the far point on straights) lies
+        ``far_preview_s * v`` ahead.
     near_gain_p : float
         Kpn, proportional gain on the near-angle error (rad front wheel per rad).
     near_gain_i : float
@@ -56,10 +56,10 @@ class DriverParams:
     far_gain_i : float
         Kif, integral gain on the far-angle error (1/s).
     far_anticipation : float
-        Share of the tangent-point angle used as anticipation of a curve (-): the desired
-        far angle at a tangent point is ``(1 - far_anticipation)`` times the angle seen
-        from the preferred pose. 1 is Salvucci's law (all of it drives the steering), 0
-        reacts to the far point only when the car leaves its path.
+        Share of the far angle used as anticipation of the road ahead (-): the desired
+        far angle is ``(1 - far_anticipation)`` times the angle seen from the preferred
+        pose. 1 is Salvucci's law (all of it drives the steering), 0 reacts to the far
+        point only when the car leaves its path.
     integral_limit_deg : float
         Anti-windup clamp of the integral state, as front wheel angle (deg).
     reaction_delay_s : float
@@ -75,13 +75,13 @@ class DriverParams:
     """
 
     near_distance_m: float = param(7.5, "m", 1.0, 40.0)
-    far_preview_s: float = param(4.0, "s", 1.0, 8.0)
+    far_preview_s: float = param(2.0, "s", 0.5, 8.0)
     near_gain_p: float = param(0.05, "rad/rad", 0.0, 5.0)
-    near_gain_i: float = param(0.02, "1/s", 0.0, 10.0)
-    far_gain_p: float = param(0.20, "rad/rad", 0.0, 5.0)
-    far_gain_i: float = param(0.03, "1/s", 0.0, 10.0)
+    near_gain_i: float = param(0.04, "1/s", 0.0, 10.0)
+    far_gain_p: float = param(0.25, "rad/rad", 0.0, 5.0)
+    far_gain_i: float = param(0.0, "1/s", 0.0, 10.0)
     far_anticipation: float = param(0.5, "-", 0.0, 2.0)
-    integral_limit_deg: float = param(5.0, "deg", 0.1, 45.0)
+    integral_limit_deg: float = param(20.0, "deg", 0.1, 45.0)
     reaction_delay_s: float = param(0.15, "s", 0.0, 1.0)
     neuromuscular_lag_s: float = param(0.10, "s", 0.0, 1.0)
     noise_std_deg: float = param(0.5, "deg", 0.0, 30.0)

@@ -235,14 +235,14 @@ class Fleet:
         px, py, h, _, _ = self.lines.frame(self.line if full else self.line[idx], a.s_m)
         yaw_p = h + np.arctan2(d_near - d_here, Dn)
         px, py = px - d_here * np.sin(h), py + d_here * np.cos(h)
-        # desired angles: as seen from the preferred pose; a share of the far angle at a
-        # tangent point is kept as anticipation of the curve
+        # desired angles: as seen from the preferred pose; a share of the far angle is kept
+        # as anticipation of the road ahead
         near_p = wrap_angle(np.arctan2(a.near_y_m - py, a.near_x_m - px) - yaw_p)
         far_p = wrap_angle(np.arctan2(a.far_y_m - py, a.far_x_m - px) - yaw_p)
         antic = self.far_anticipation if full else self.far_anticipation[idx]
         self.desired_offset_m[idx] = d_here
         self.e_near[idx] = a.near_rad - near_p
-        self.e_far[idx] = a.far_rad - (1.0 - antic * a.tangent_weight) * far_p
+        self.e_far[idx] = a.far_rad - (1.0 - antic) * far_p
         if len(idx) == self.n:
             self.angles = a
         elif self.angles is not None:

@@ -7,12 +7,12 @@ log (calibration) and in closed loop (simulation, SUMO) are the same function.
 
 - Near point: the lane centre at ``near_distance_m`` of arc length ahead of the vehicle's
   projection (Salvucci & Gray's near point).
-- Far point: the tangent point of the inner lane edge, searched between 20 m and
-  ``far_preview_s * v`` ahead (Salvucci's implementation); on a straight, where the inner
-  edge has no tangent point in that range, the vanishing point (the lane centre at the end
-  of the range). Where a tangent point appears at the far end of the range the far point
-  moves from the vanishing point to it over the last quarter of the range, so the far
-  angle is continuous.
+- Far point: the tangent point of the inner lane edge, searched between 20 m and 4 s of
+  travel ahead (Salvucci's implementation); on a straight, the vanishing point: the lane
+  centre ``far_preview_s * v`` ahead (the driver's far preview). The far point moves continuously between the two: the tangent point
+  (the extreme bearing of the inner edge in the range, a continuous function of the pose)
+  takes over as the mean curvature ahead rises by ``CURVATURE_FADE``, so the far angle has
+  no jumps when a curve appears or ends.
 
 Exact angles are the bearings of those points on the polylines (eq. 26-27 generalised);
 linear angles are eq. 28-29: ``theta_n = -d/Dn - dpsi + kappa Dn / 2`` and, at a tangent
@@ -30,10 +30,21 @@ from .road import RoadLines
 
 #: Closest distance of the tangent-point search (m), as in Salvucci's implementation.
 TANGENT_MIN_DISTANCE_M = 20.0
+#: The tangent-point search ends this many seconds of travel ahead (s), as in Salvucci's.
+TANGENT_MAX_PREVIEW_S = 4.0
 #: Curvature below which the road ahead counts as straight (1/m): radius 20 km.
 STRAIGHT_CURVATURE = 5e-5
 _COARSE = 40
 _U = np.linspace(0.0, 1.0, _COARSE)
+
+
+#: Rise of the mean curvature ahead over which the tangent point takes over (1/m).
+CURVATURE_FADE = 4e-4
+
+
+def _smooth(u):
+    u = np.minimum(np.maximum(u, 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
 
 
 def wrap_angle(a):
@@ -95,7 +106,7 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     x, y, yaw : array, shape (N,)
         Centre-of-gravity pose (m, m, rad).
     speed_mps : array, shape (N,)
-        Speeds (m/s); set the far search range ``far_preview_s * v``.
+        Speeds (m/s); set the tangent search range and the vanishing point distance.
     near_distance_m, far_preview_s : float or array, shape (N,)
         Near point distance (m) and far preview time (s).
     s_hint : array, shape (N,), optional
@@ -116,9 +127,10 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     # one lookup for: the vehicle's own frame, the near point, the vanishing point and the
     # coarse tangent-point search along the edge
     dmin = TANGENT_MIN_DISTANCE_M
-    dmax = np.maximum(Tp * v, dmin + 10.0)
+    dmax = np.maximum(TANGENT_MAX_PREVIEW_S * v, dmin + 10.0)
+    dvp = np.maximum(Tp * v, dmin)
     dist = dmin + (dmax - dmin)[:, None] * _U[None, :]
-    q = np.concatenate([s[:, None], (s + Dn)[:, None], (s + dmax)[:, None], s[:, None] + dist], axis=1)
+    q = np.concatenate([s[:, None], (s + Dn)[:, None], (s + dvp)[:, None], s[:, None] + dist], axis=1)
     L2 = line[:, None]
     qx, qy, qh, qk, qw = lines.frame(L2, q)
     h, kap = qh[:, 0], qk[:, 0]
@@ -126,8 +138,8 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     near, _ = _bearing(qx[:, 1], qy[:, 1], x, y, yaw)
     near_lin = -d / Dn - dpsi + kap * Dn / 2.0
     v_bear, v_range = _bearing(qx[:, 2], qy[:, 2], x, y, yaw)
-    v_s = s + dmax
-    far_lin_v = -d / dmax - dpsi + qk[:, 2] * dmax / 2.0
+    v_s = s + dvp
+    far_lin_v = -d / dvp - dpsi + qk[:, 2] * dvp / 2.0
 
     cx, cy, ch, ck, cw = qx[:, 3:], qy[:, 3:], qh[:, 3:], qk[:, 3:], qw[:, 3:]
     kmean = ck.mean(axis=1)
@@ -138,7 +150,6 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     sb = side[:, None] * b
     j = np.argmin(sb, axis=1)
     rows = np.arange(n)
-    interior = (side != 0) & (j > 0) & (j < _COARSE - 1)
     jc = np.minimum(np.maximum(j, 1), _COARSE - 2)
     y0, y1, y2 = sb[rows, jc - 1], sb[rows, jc], sb[rows, jc + 1]
     denom = y0 - 2.0 * y1 + y2
@@ -155,9 +166,11 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     # tangent point position: the edge sample at the parabolic optimum
     t_x = ex[rows, jc] + delta * 0.5 * (ex[rows, jc + 1] - ex[rows, jc - 1])
     t_y = ey[rows, jc] + delta * 0.5 * (ey[rows, jc + 1] - ey[rows, jc - 1])
-    # fade in over the last quarter of the range so the far point moves continuously
-    wt = np.minimum(np.maximum((dmax - t_dist) / (0.25 * (dmax - dmin)), 0.0), 1.0)
-    wt = np.where(interior, wt * wt * (3.0 - 2.0 * wt), 0.0)
+    # the far point moves continuously between vanishing and tangent point: the extreme
+    # bearing of the inner edge is a continuous function of the pose even where the point
+    # that has it jumps (a curve ending), and the weight of the tangent point grows with
+    # the curvature ahead (a curve appearing or ending hands over smoothly)
+    wt = np.where(side != 0, _smooth((np.abs(kmean) - STRAIGHT_CURVATURE) / CURVATURE_FADE), 0.0)
     fx = wt * t_x + (1.0 - wt) * qx[:, 2]
     fy = wt * t_y + (1.0 - wt) * qy[:, 2]
     far, far_dist = _bearing(fx, fy, x, y, yaw)

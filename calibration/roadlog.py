@@ -1,0 +1,315 @@
+"""Road geometry of a driving log, from the log alone (no network file).
+
+The reference points ``x_ref_m, y_ref_m`` of an ``nlk-log/1`` log are the lane centre line
+that was driven. This module turns them into :class:`~nlk.plugin.road.ReferenceLine`
+objects and computes, per sample: arc length ``s``, lateral offset ``d`` (positive left),
+heading error ``dpsi``, road curvature, exact and linear near and far angles and the
+distance to the far (tangent) point, with the same :func:`~nlk.plugin.perception.perceive`
+that the closed loop uses. Curves (direction, radius) come from
+:func:`~nlk.plugin.driver.find_curves` on the rebuilt line, with their apex (the inner
+lane edge at the middle of the curve) and the phases of :func:`curve_phase_masks`.
+
+Lane changes (a change of ``lane_index`` or a jump of the reference point of more than
+1 m beyond the distance travelled) split the log into *segments*; each segment has its own
+reference line, and ``margin_s`` seconds around every lane change belong to no segment, so
+the manoeuvre is kept out of fits and statistics.
+
+Notes
+-----
+At 100 Hz consecutive reference points are a few decimetres apart and may repeat (a
+stopped car, a coarse map); the polyline is decimated to at least ``min_spacing_m``
+(default 1 m, never below 0.5 m) before the line is built, otherwise the curvature (turning
+angle per length) is dominated by noise. Per-sample quantities are computed in chunks of
+``chunk`` samples, so memory stays bounded for multi-million-row logs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from nlk.plugin.driver import find_curves
+from nlk.plugin.errors import NLKError
+from nlk.plugin.perception import perceive
+from nlk.plugin.road import RoadLines
+
+from .metrics import curve_phase_masks
+
+#: Columns the geometry needs (optional ones are used when present).
+GEOMETRY_COLUMNS = ("time_s", "x_m", "y_m", "x_ref_m", "y_ref_m", "yaw_rad", "speed_mps",
+                    "steering_wheel_deg")
+OPTIONAL_GEOMETRY_COLUMNS = ("lane_index", "lane_width_m", "yaw_rate_radps")
+
+#: Near distance and far preview of the *measured* angles (seed: ln = 7.5 m; 4 s preview).
+NEAR_DISTANCE_M = 7.5
+FAR_PREVIEW_S = 4.0
+
+
+# ----------------------------------------------------------------------------- reading
+def load_columns(path, columns=GEOMETRY_COLUMNS, optional=OPTIONAL_GEOMETRY_COLUMNS):
+    """Read only some columns of a log (bounded memory), with its sidecar.
+
+    Returns ``(cols, meta)``: a dict of float64 arrays and the sidecar dict. Any fault of
+    the file is reported by :func:`nlk.calibration.logs.read_log`'s one-line message.
+    """
+    from .logs import LogFormatError, read_log, read_sidecar
+
+    p = Path(path)
+    name = p.name
+    try:
+        meta = read_sidecar(p)
+        want = list(columns) + list(optional)
+        if name.endswith(".parquet"):
+            import pyarrow.parquet as pq
+
+            have = set(pq.ParquetFile(p).schema_arrow.names)
+            table = pq.read_table(p, columns=[c for c in want if c in have])
+            cols = {c: table.column(c).to_numpy().astype(float) for c in table.column_names}
+        else:
+            import pandas as pd
+
+            head = pd.read_csv(p, nrows=0, compression="gzip" if name.endswith(".gz") else None)
+            use = [c for c in want if c in head.columns]
+            df = pd.read_csv(p, usecols=use, dtype={c: "float64" for c in use},
+                             compression="gzip" if name.endswith(".gz") else None, engine="c")
+            cols = {c: df[c].to_numpy() for c in use}
+            del df
+        missing = [c for c in columns if c not in cols]
+        if missing:
+            raise ValueError(missing)
+        for c, a in cols.items():
+            if not np.all(np.isfinite(a)):
+                raise ValueError(c)
+        t = cols["time_s"]
+        if len(t) < 2 or np.any(np.diff(t) <= 0) or t[-1] - t[0] < 2.0:
+            raise ValueError("time")
+    except LogFormatError:
+        raise
+    except Exception:  # noqa: BLE001 - let the full reader name the fault in one line
+        log = read_log(p)
+        cols = {c: log.data[c].to_numpy(dtype=float) for c in list(columns) + list(optional)
+                if c in log.data.columns}
+        meta = log.meta
+    return cols, meta
+
+
+def columns_of(log) -> tuple[dict, dict, str]:
+    """``(cols, meta, name)`` of a Log, a path, or a dict of columns."""
+    from .logs import Log
+
+    if isinstance(log, Log):
+        cols = {c: log.data[c].to_numpy(dtype=float) for c in
+                GEOMETRY_COLUMNS + OPTIONAL_GEOMETRY_COLUMNS if c in log.data.columns}
+        return cols, dict(log.meta), (log.path.name if log.path is not None else "log")
+    if isinstance(log, (str, Path)):
+        cols, meta = load_columns(log)
+        return cols, meta, Path(log).name
+    if isinstance(log, Mapping):
+        cols = {c: np.asarray(log[c], float) for c in GEOMETRY_COLUMNS + OPTIONAL_GEOMETRY_COLUMNS
+                if c in log}
+        missing = [c for c in GEOMETRY_COLUMNS if c not in cols]
+        if missing:
+            raise NLKError(f"log: missing column(s) {', '.join(missing)}")
+        return cols, {}, "log"
+    raise TypeError(f"not a log: {type(log).__name__}")
+
+
+# ----------------------------------------------------------------------------- lines
+def decimate_polyline(x, y, min_spacing_m: float = 1.0) -> np.ndarray:
+    """Indices of points at least ``min_spacing_m`` apart along the path (first and last kept)."""
+    min_spacing_m = max(float(min_spacing_m), 0.5)
+    step = np.hypot(np.diff(x), np.diff(y))
+    cum = np.concatenate([[0.0], np.cumsum(step)])
+    bins = np.floor(cum / min_spacing_m).astype(np.int64)
+    keep = np.flatnonzero(np.concatenate([[True], bins[1:] != bins[:-1]]))
+    if cum[-1] - cum[keep[-1]] > 0.25 * min_spacing_m:
+        keep = np.append(keep, len(x) - 1)
+    elif keep[-1] != len(x) - 1 and len(keep) > 1:
+        keep[-1] = len(x) - 1
+    return keep
+
+
+def lane_changes(cols: Mapping, jump_m: float = 1.0) -> np.ndarray:
+    """Row indices i where a lane change happens between rows i-1 and i."""
+    xr, yr = cols["x_ref_m"], cols["y_ref_m"]
+    dt = np.diff(cols["time_s"])
+    v = 0.5 * (cols["speed_mps"][1:] + cols["speed_mps"][:-1])
+    step = np.hypot(np.diff(xr), np.diff(yr))
+    jump = np.abs(step - v * dt) > jump_m
+    if "lane_index" in cols:
+        jump |= np.diff(cols["lane_index"]) != 0
+    return np.flatnonzero(jump) + 1
+
+
+@dataclass
+class Segment:
+    """A part of a log without lane change, with its own reference line."""
+
+    index: int
+    start: int            # first row
+    stop: int             # one past the last row
+    line: int             # line id in LogGeometry.lines
+    lane_index: int
+    curves: list = field(default_factory=list)
+
+
+@dataclass
+class LogGeometry:
+    """Per-sample geometry of a log and its segments and curves.
+
+    Per-sample arrays have the log's length; rows outside every segment (around lane
+    changes) have ``segment == -1`` and NaN geometry.
+    """
+
+    name: str
+    meta: dict
+    rate_hz: float
+    cols: dict
+    lines: RoadLines
+    segments: list
+    segment: np.ndarray
+    s: np.ndarray
+    d: np.ndarray
+    dpsi: np.ndarray
+    kappa: np.ndarray
+    near: np.ndarray
+    far: np.ndarray
+    near_lin: np.ndarray
+    far_lin: np.ndarray
+    far_distance: np.ndarray
+    tangent_weight: np.ndarray
+    lane_change_rows: np.ndarray
+    near_distance_m: float = NEAR_DISTANCE_M
+    far_preview_s: float = FAR_PREVIEW_S
+
+    @property
+    def curves(self) -> list:
+        """All curves of all segments (each dict has ``segment``)."""
+        return [c for seg in self.segments for c in seg.curves]
+
+    def lane_width(self) -> np.ndarray:
+        if "lane_width_m" in self.cols:
+            return self.cols["lane_width_m"]
+        return np.full(len(self.s), float(self.meta.get("lane_width_m", 4.0)))
+
+    def curve_rows(self, curve, before_m: float = 0.0, after_m: float = 0.0) -> np.ndarray:
+        """Row indices of a curve (optionally with some road before and after it)."""
+        seg = self.segments[curve["segment"]]
+        s = self.s[seg.start:seg.stop]
+        m = (s >= curve["start_m"] - before_m) & (s <= curve["end_m"] + after_m)
+        return seg.start + np.flatnonzero(m)
+
+
+def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s: float = FAR_PREVIEW_S,
+                   min_spacing_m: float = 1.0, margin_s: float = 5.0, min_segment_s: float = 10.0,
+                   chunk: int = 200_000) -> LogGeometry:
+    """Geometry of a log from its own reference points.
+
+    Parameters
+    ----------
+    log : Log, path or dict of columns
+    near_distance_m, far_preview_s : float
+        Definition of the measured near and far angles (defaults: 7.5 m, 4 s).
+    min_spacing_m : float
+        Decimation of the reference points before the line is built (m, >= 0.5).
+    margin_s : float
+        Time kept out of every segment on both sides of a lane change (s).
+    min_segment_s : float
+        Shorter segments are dropped (s).
+    """
+    cols, meta, name = columns_of(log)
+    n = len(cols["time_s"])
+    t = cols["time_s"]
+    rate = float(1.0 / np.median(np.diff(t)))
+    lc = lane_changes(cols)
+    bounds = np.concatenate([[0], lc, [n]])
+    margin = int(round(margin_s * rate))
+    lines = RoadLines(1.0)
+    segments = []
+    seg_id = np.full(n, -1, np.int32)
+    nan = lambda: np.full(n, np.nan)  # noqa: E731
+    out = {k: nan() for k in ("s", "d", "dpsi", "kappa", "near", "far", "near_lin", "far_lin", "fd", "tw")}
+    width_all = cols.get("lane_width_m")
+    default_w = float(meta.get("lane_width_m", 4.0)) if isinstance(meta, Mapping) else 4.0
+    for k in range(len(bounds) - 1):
+        a, b = int(bounds[k]), int(bounds[k + 1])
+        if k > 0:
+            a += margin
+        if k < len(bounds) - 2:
+            b -= margin
+        if b - a < max(int(min_segment_s * rate), 3):
+            continue
+        xr, yr = cols["x_ref_m"][a:b], cols["y_ref_m"][a:b]
+        keep = decimate_polyline(xr, yr, min_spacing_m)
+        if len(keep) < 3:
+            continue
+        w = width_all[a:b][keep] if width_all is not None else default_w
+        lid = lines.add(np.column_stack([xr[keep], yr[keep]]), w, name=f"{name} segment {len(segments)}")
+        lane = int(cols["lane_index"][a]) if "lane_index" in cols else 0
+        seg = Segment(len(segments), a, b, lid, lane)
+        segments.append(seg)
+        seg_id[a:b] = seg.index
+    for seg in segments:
+        a, b = seg.start, seg.stop
+        for c0 in range(a, b, chunk):
+            c1 = min(c0 + chunk, b)
+            ang = perceive(lines, np.full(c1 - c0, seg.line), cols["x_m"][c0:c1], cols["y_m"][c0:c1],
+                           cols["yaw_rad"][c0:c1], cols["speed_mps"][c0:c1], near_distance_m, far_preview_s)
+            sl = slice(c0, c1)
+            out["s"][sl], out["d"][sl], out["dpsi"][sl], out["kappa"][sl] = ang.s_m, ang.d_m, ang.dpsi_rad, ang.kappa
+            out["near"][sl], out["far"][sl] = ang.near_rad, ang.far_rad
+            out["near_lin"][sl], out["far_lin"][sl] = ang.near_lin_rad, ang.far_lin_rad
+            out["fd"][sl], out["tw"][sl] = ang.far_distance_m, ang.tangent_weight
+        g = lines.grid(seg.line)
+        s_lo, s_hi = np.nanmin(out["s"][a:b]), np.nanmax(out["s"][a:b])
+        for c in find_curves(g["s"], g["k"]):
+            # only curves the car drove through (fully or in part)
+            if c["end_m"] < s_lo or c["start_m"] > s_hi:
+                continue
+            mid = 0.5 * (c["start_m"] + c["end_m"])
+            wmid = float(lines.width_at(seg.line, mid))
+            ax, ay = lines.point_at(seg.line, mid, c["sign"] * 0.5 * wmid)
+            c.update(segment=seg.index, index=len([q for s2 in segments for q in s2.curves]),
+                     direction="left" if c["sign"] > 0 else "right", length_m=c["end_m"] - c["start_m"],
+                     apex_s_m=mid, apex_xy=(float(ax), float(ay)),
+                     complete=bool(c["start_m"] >= s_lo and c["end_m"] <= s_hi))
+            seg.curves.append(c)
+    return LogGeometry(name=name, meta=dict(meta or {}), rate_hz=rate, cols=cols, lines=lines, segments=segments,
+                       segment=seg_id, s=out["s"], d=out["d"], dpsi=out["dpsi"], kappa=out["kappa"],
+                       near=out["near"], far=out["far"], near_lin=out["near_lin"], far_lin=out["far_lin"],
+                       far_distance=out["fd"], tangent_weight=out["tw"], lane_change_rows=lc,
+                       near_distance_m=near_distance_m, far_preview_s=far_preview_s)
+
+
+def curve_phases(geo: LogGeometry, curve) -> dict:
+    """Row indices of the phases entering / taking / exiting of one curve."""
+    rows = geo.curve_rows(curve)
+    ent, tak, ext = curve_phase_masks(geo.s[rows], curve["start_m"], curve["end_m"])
+    return {"entering": rows[ent], "taking": rows[tak], "exiting": rows[ext]}
+
+
+def closest_approach(geo: LogGeometry, curve) -> tuple[float, int]:
+    """Smallest distance (m) from the centre of gravity to the apex in the curve, and its row."""
+    rows = geo.curve_rows(curve)
+    if rows.size == 0:
+        return math.nan, -1
+    ax, ay = curve["apex_xy"]
+    dist = np.hypot(geo.cols["x_m"][rows] - ax, geo.cols["y_m"][rows] - ay)
+    j = int(np.argmin(dist))
+    return float(dist[j]), int(rows[j])
+
+
+def straight_rows(geo: LogGeometry, clear_m: float = 100.0) -> np.ndarray:
+    """Rows in segments at least ``clear_m`` from every curve."""
+    m = np.zeros(len(geo.s), bool)
+    for seg in geo.segments:
+        s = geo.s[seg.start:seg.stop]
+        ok = np.ones(len(s), bool)
+        for c in seg.curves:
+            ok &= ~((s > c["start_m"] - clear_m) & (s < c["end_m"] + clear_m))
+        m[seg.start:seg.stop] = ok
+    return np.flatnonzero(m)

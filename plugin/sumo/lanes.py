@@ -1,0 +1,158 @@
+"""Lane sequences ("chains") along a vehicle's route and the shared reference lines.
+
+A chain is the sequence of lanes a vehicle keeps without changing lanes: the lane it is
+on, then through the junction-internal lanes to the lanes of the next route edges (the
+connection keeping the lane index where one exists), up to ``ahead_m`` ahead, plus a few
+lanes of history behind. The chain's centre polyline is one :class:`~nlk.plugin.road.RoadLines`
+line; chains are cached by their lane ids, so vehicles on the same lanes share one line.
+
+SUMO positions on a lane are scaled by the lane's length geometry factor (shape length /
+lane length): ``s_line = start[j] + lanePos * factor[j]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..road import RoadLines
+
+
+@dataclass
+class Lane:
+    id: str
+    edge: str
+    index: int
+    shape: np.ndarray
+    length: float       # SUMO's lane length (positions are measured in it)
+    shape_len: float    # polyline length
+    width: float
+    internal: bool
+    links: list         # (to_lane, via_lane) of the lane's connections
+
+
+@dataclass
+class Chain:
+    lanes: tuple
+    starts: np.ndarray   # arc length of each lane's start on the line (m)
+    factors: np.ndarray  # shape length / lane length
+    line: int
+    length: float
+    base_m: float = 0.0  # distance along the driven lane sequence of the line's start (logs)
+    at_route_end: bool = False
+    pos: dict = field(default_factory=dict)
+
+    def index_of(self, lane_id: str, hint: int = 0) -> int:
+        j = self.pos.get(lane_id, -1)
+        return j
+
+    def lane_at(self, s: float) -> int:
+        return int(np.clip(np.searchsorted(self.starts, s, side="right") - 1, 0, len(self.lanes) - 1))
+
+
+class LaneNetwork:
+    """Lane geometry read lazily through a SUMO API module (libsumo or traci), and chains."""
+
+    def __init__(self, api, lines: RoadLines | None = None, ahead_m: float = 3000.0,
+                 min_ahead_m: float = 1500.0, back_m: float = 400.0) -> None:
+        self.api = api
+        self.lines = RoadLines(1.0) if lines is None else lines
+        self.ahead_m = float(ahead_m)
+        self.min_ahead_m = float(min_ahead_m)
+        self.back_m = float(back_m)
+        self._lanes: dict[str, Lane] = {}
+        self._chains: dict[tuple, Chain] = {}
+        self._lane_count: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ lanes
+    def lane(self, lane_id: str) -> Lane:
+        ln = self._lanes.get(lane_id)
+        if ln is None:
+            L = self.api.lane
+            shape = np.asarray(L.getShape(lane_id), float)[:, :2]
+            length = float(L.getLength(lane_id))
+            seg = np.hypot(*np.diff(shape, axis=0).T) if len(shape) > 1 else np.zeros(0)
+            links = [(lk[0], lk[4]) for lk in L.getLinks(lane_id)]
+            edge = L.getEdgeID(lane_id)
+            ln = Lane(lane_id, edge, int(lane_id.rsplit("_", 1)[1]), shape, length, float(seg.sum()),
+                      float(L.getWidth(lane_id)), lane_id.startswith(":"), links)
+            self._lanes[lane_id] = ln
+        return ln
+
+    def lane_count(self, edge: str) -> int:
+        n = self._lane_count.get(edge)
+        if n is None:
+            n = self._lane_count[edge] = int(self.api.edge.getLaneNumber(edge))
+        return n
+
+    def neighbour(self, lane_id: str, direction: int) -> str | None:
+        ln = self.lane(lane_id)
+        if ln.internal:
+            return None
+        k = ln.index + direction
+        if 0 <= k < self.lane_count(ln.edge):
+            return f"{ln.edge}_{k}"
+        return None
+
+    # ------------------------------------------------------------------ chains
+    def _ahead(self, start: str, route, ri: int, need_m: float):
+        """Lanes after ``start`` along the route until ``need_m`` of length is collected."""
+        out = []
+        got = 0.0
+        cur = self.lane(start)
+        end = False
+        while got < need_m:
+            if cur.internal:
+                if not cur.links:
+                    end = True
+                    break
+                nxt = self.lane(cur.links[0][1] or cur.links[0][0])
+            else:
+                if ri + 1 >= len(route):
+                    end = True
+                    break
+                target = route[ri + 1]
+                cands = [(to, via) for to, via in cur.links if to.rsplit("_", 1)[0] == target]
+                if not cands:
+                    break
+                to, via = min(cands, key=lambda c: abs(int(c[0].rsplit("_", 1)[1]) - cur.index))
+                nxt = self.lane(via or to)
+            if not nxt.internal:
+                ri = ri + 1
+            out.append(nxt.id)
+            got += nxt.shape_len
+            cur = nxt
+        return out, end
+
+    def chain_from(self, lane_id: str, route, ri: int, history=(), base_m: float = 0.0) -> Chain:
+        """The chain starting with ``history`` lanes then ``lane_id`` (route index ``ri``)."""
+        ahead, end = self._ahead(lane_id, route, ri, self.ahead_m)
+        ids = tuple(history) + (lane_id,) + tuple(ahead)
+        ch = self._chains.get(ids)
+        if ch is None:
+            lanes = [self.lane(i) for i in ids]
+            pts = np.concatenate([ln.shape for ln in lanes])
+            starts = np.concatenate([[0.0], np.cumsum([ln.shape_len for ln in lanes])[:-1]])
+            factors = np.array([ln.shape_len / ln.length if ln.length > 0 else 0.0 for ln in lanes])
+            widths = np.concatenate([np.full(len(ln.shape), ln.width) for ln in lanes])
+            line = self.lines.add(pts, widths, name="lanes " + ",".join(ids[:3]) + ("..." if len(ids) > 3 else ""))
+            ch = Chain(ids, starts, factors, line, float(self.lines.length[line]), 0.0, end,
+                       {i: k for k, i in enumerate(ids)})
+            self._chains[ids] = ch
+        # base distance is per vehicle (kept by the controller); return the shared chain
+        return ch
+
+    def continue_chain(self, ch: Chain, j: int, route, ri: int) -> tuple[Chain, float]:
+        """A new chain for a vehicle that entered lane ``j`` of ``ch`` near the line's end.
+
+        Returns the new chain and the arc length on the old line of the new line's start.
+        """
+        k = j
+        while k > 0 and ch.starts[j] - ch.starts[k] < self.back_m:
+            k -= 1
+        new = self.chain_from(ch.lanes[j], route, ri, history=ch.lanes[k:j])
+        return new, float(ch.starts[k])
+
+    def needs_continuation(self, ch: Chain, j: int) -> bool:
+        return (not ch.at_route_end) and ch.length - ch.starts[j] < self.min_ahead_m
