@@ -81,23 +81,23 @@ def straight_mask(s, curves, clear_m: float = 100.0):
     return m
 
 
-def straight_metrics(s, d, curves, clear_m: float = 100.0, start_m: float | None = None,
-                     end_m: float | None = None) -> list[dict]:
-    """SDLP and mean offset of each straight stretch between curves (m)."""
-    bounds = []
+def straight_metrics(s, d, curves, clear_m: float = 100.0) -> list[dict]:
+    """SDLP and mean offset of each straight stretch: between curves, ``clear_m`` away.
+
+    Stretches shorter than 50 m are skipped. Returns a list of dicts with ``start_m``,
+    ``end_m``, ``sdlp_m``, ``mean_offset_m`` and ``mean_abs_offset_m`` (m).
+    """
     s = np.asarray(s)
-    lo = s.min() if start_m is None else start_m
-    hi = s.max() if end_m is None else end_m
-    edges = [lo] + [v for c in curves for v in (c["start_m"] - clear_m, c["end_m"] + clear_m)] + [hi]
+    d = np.asarray(d)
+    edges = [float(s.min())]
+    for c in sorted(curves, key=lambda c: c["start_m"]):
+        edges += [c["start_m"] - clear_m, c["end_m"] + clear_m]
+    edges.append(float(s.max()))
     out = []
-    for i in range(0, len(edges), 2):
-        a, b = (edges[i] + (clear_m if i == 0 and False else 0.0)), edges[i + 1] if i + 1 < len(edges) else hi
-        if b - a < 50.0:
-            continue
+    for a, b in zip(edges[0::2], edges[1::2]):
         m = (s >= a) & (s < b)
-        if m.sum() < 10:
+        if b - a < 50.0 or m.sum() < 10:
             continue
-        bounds.append((a, b))
         out.append({"start_m": float(a), "end_m": float(b), "sdlp_m": float(np.std(d[m], ddof=1)),
                     "mean_offset_m": float(np.mean(d[m])), "mean_abs_offset_m": float(np.mean(np.abs(d[m])))})
     return out
@@ -106,3 +106,69 @@ def straight_metrics(s, d, curves, clear_m: float = 100.0, start_m: float | None
 def sdlp(d) -> float:
     """Standard deviation of lateral position (m)."""
     return float(np.std(np.asarray(d), ddof=1))
+
+
+def road_curves(road) -> list[dict]:
+    """Curves of a reference line (from its curvature), with their apex points.
+
+    Parameters
+    ----------
+    road : nlk.plugin.road.ReferenceLine
+
+    Returns
+    -------
+    list of dict
+        ``start_m``, ``end_m``, ``sign``, ``radius_m``, ``kappa`` and ``apex_xy`` (the
+        inner lane edge at the middle of the curve, m).
+    """
+    from nlk.plugin.driver import find_curves
+
+    g = road.grid
+    out = []
+    for c in find_curves(g["s"], g["k"]):
+        mid = 0.5 * (c["start_m"] + c["end_m"])
+        w = float(road.width_at(mid))
+        ax, ay = road.point_at(mid, c["sign"] * 0.5 * w)
+        out.append({**c, "apex_xy": (float(ax), float(ay))})
+    return out
+
+
+def with_apex(road, curves) -> list[dict]:
+    """Add ``apex_xy`` to curves given by start, end and sign (e.g. a design table)."""
+    out = []
+    for c in curves:
+        mid = 0.5 * (c["start_m"] + c["end_m"])
+        w = float(road.width_at(mid))
+        ax, ay = road.point_at(mid, c["sign"] * 0.5 * w)
+        out.append({**c, "apex_xy": (float(ax), float(ay))})
+    return out
+
+
+def summarize(log: dict, road, curves=None, clear_m: float = 100.0) -> dict:
+    """Per-curve and straight metrics of one log (a mapping of columns).
+
+    Uses the columns ``s_m``, ``lateral_offset_m``, ``steering_wheel_deg``, ``x_m``,
+    ``y_m`` (a simulated log has them; for a recorded one compute s and d first).
+
+    Returns
+    -------
+    dict
+        ``curves`` (list of per-curve dicts, see :func:`curve_metrics`, with ``index``,
+        ``sign`` and ``radius_m``), ``straights`` (list), ``sdlp_straights_m`` (SDLP
+        pooled over all straight samples) and ``max_abs_offset_m``.
+    """
+    curves = road_curves(road) if curves is None else with_apex(road, curves)
+    s, d = np.asarray(log["s_m"]), np.asarray(log["lateral_offset_m"])
+    sw, x, y = np.asarray(log["steering_wheel_deg"]), np.asarray(log["x_m"]), np.asarray(log["y_m"])
+    rows = []
+    for i, c in enumerate(curves):
+        m = curve_metrics(s, d, sw, x, y, c, c["apex_xy"])
+        rows.append({"index": i, "sign": c["sign"], "radius_m": c.get("radius_m", float("nan")),
+                     "start_m": c["start_m"], "end_m": c["end_m"], **m})
+    mask = straight_mask(s, curves, clear_m)
+    return {
+        "curves": rows,
+        "straights": straight_metrics(s, d, curves, clear_m),
+        "sdlp_straights_m": float(np.std(d[mask], ddof=1)) if mask.sum() > 1 else float("nan"),
+        "max_abs_offset_m": float(np.max(np.abs(d))),
+    }

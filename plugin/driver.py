@@ -62,6 +62,10 @@ class DriverParams:
         point only when the car leaves its path.
     integral_limit_deg : float
         Anti-windup clamp of the integral state, as front wheel angle (deg).
+    integral_error_clamp_deg : float
+        Angle errors are clamped to this size before they are integrated (deg); Salvucci
+        clamps the near angle at 0.07 rad (4 deg), so large transients (a lane change) do
+        not wind the integral up.
     reaction_delay_s : float
         Perception-to-action delay tau (s).
     neuromuscular_lag_s : float
@@ -82,6 +86,7 @@ class DriverParams:
     far_gain_i: float = param(0.0, "1/s", 0.0, 10.0)
     far_anticipation: float = param(0.5, "-", 0.0, 2.0)
     integral_limit_deg: float = param(20.0, "deg", 0.1, 45.0)
+    integral_error_clamp_deg: float = param(4.0, "deg", 0.1, 90.0)
     reaction_delay_s: float = param(0.15, "s", 0.0, 1.0)
     neuromuscular_lag_s: float = param(0.10, "s", 0.0, 1.0)
     noise_std_deg: float = param(0.5, "deg", 0.0, 30.0)
@@ -297,6 +302,7 @@ class DriverArray:
         self.noise_a = a
         self.noise_b = np.sqrt(1.0 - a * a) * np.deg2rad(P["noise_std_deg"]) / self.ratio
         self.integral_limit = np.deg2rad(P["integral_limit_deg"])
+        self.error_clamp = np.deg2rad(P["integral_error_clamp_deg"])
         self.keys = list(keys)
         self._rngs = [np.random.default_rng(vehicle_seed(seed, k)) for k in self.keys]
         self._chunk = np.zeros((n, _NOISE_CHUNK))
@@ -321,7 +327,7 @@ class DriverArray:
 
     # per-vehicle arrays (first axis = vehicle) and lists, for take/concat
     _ARRAYS = ("ratio", "max_delta", "max_rate", "delay_steps", "lag_alpha", "noise_a", "noise_b",
-               "integral_limit", "_chunk", "_chunk_pos", "integral", "delta_f", "noise")
+               "integral_limit", "error_clamp", "_chunk", "_chunk_pos", "integral", "delta_f", "noise")
     _LISTS = ("params", "keys", "_rngs")
 
     def _delay_line(self, length: int) -> np.ndarray:
@@ -392,7 +398,9 @@ class DriverArray:
         ef = buf[idx, cols, 1]
         self._head = (head + 1) % self._buf_len
         self.noise = self.noise_a * self.noise + self.noise_b * self._white()
-        di = (P["near_gain_i"] * en + P["far_gain_i"] * ef) * self.dt_s
+        c = self.error_clamp
+        di = (P["near_gain_i"] * np.minimum(np.maximum(en, -c), c)
+              + P["far_gain_i"] * np.minimum(np.maximum(ef, -c), c)) * self.dt_s
         # anti-windup: do not integrate further into a saturated steering angle
         sat = (np.abs(self.delta_f) >= self.max_delta) & (np.sign(di) == np.sign(self.delta_f))
         lim = self.integral_limit

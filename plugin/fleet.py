@@ -81,10 +81,9 @@ class Fleet:
         self.e_near = np.zeros(n)
         self.e_far = np.zeros(n)
         self.desired_offset_m = np.zeros(n)
-        self.extra_offset_m = np.zeros(n)
-        self._extra_rate = np.zeros(n)
         self._extra_from = np.zeros(n)
-        self._extra_phase = np.ones(n)
+        self._extra_s0 = np.zeros(n)
+        self._extra_len = np.ones(n)
         self.angles: Angles | None = None
         self._speed = np.zeros(n)
         self._tracked = False
@@ -143,7 +142,7 @@ class Fleet:
         self.driver.set_steering(delta, delta - P["near_gain_p"] * self.e_near - P["far_gain_p"] * self.e_far)
         self.step_count = 0
 
-    def change_line(self, idx, new_line_ids, duration_s: float = 4.0) -> None:
+    def change_line(self, idx, new_line_ids, duration_s: float = 6.0) -> None:
         """Switch vehicles to other lines (a lane change) and steer over smoothly.
 
         The offset relative to the new line is carried into the preferred path and removed
@@ -156,16 +155,23 @@ class Fleet:
         s, d = self.lines.project(self.line[idx], x, y)
         self.s_m[idx], self.d_m[idx] = s, d
         self._assign_paths(idx)
-        self.extra_offset_m[idx] = d - self.preferred_offset_at(s, idx)
-        self._extra_rate[idx] = 1.0 / max(float(duration_s), 1e-3)
-        self._extra_from[idx] = self.extra_offset_m[idx]
-        self._extra_phase[idx] = 0.0
+        # the offset to remove, as a function of distance along the new line (so the
+        # driver's path preview sees the lane change coming)
+        self._extra_from[idx] = d - self.preferred_offset_at(s, idx)
+        self._extra_s0[idx] = s
+        self._extra_len[idx] = np.maximum(float(duration_s) * self._speed[idx], 1.0)
         self._perceive(idx, self._speed[idx])
+
+    def extra_offset_at(self, s_m, idx=None) -> np.ndarray:
+        """The remaining lane-change offset (m) of vehicles ``idx`` at arc lengths ``s_m``."""
+        idx = slice(None) if idx is None else idx
+        u = np.minimum(np.maximum((np.asarray(s_m) - self._extra_s0[idx]) / self._extra_len[idx], 0.0), 1.0)
+        return self._extra_from[idx] * (1.0 - u * u * (3.0 - 2.0 * u))
 
     # ------------------------------------------------------------------ membership
     _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "perception_every",
-               "s_m", "d_m", "e_near", "e_far", "desired_offset_m", "extra_offset_m", "_extra_rate",
-               "_extra_from", "_extra_phase", "_speed")
+               "s_m", "d_m", "e_near", "e_far", "desired_offset_m", "_extra_from", "_extra_s0",
+               "_extra_len", "_speed")
     _LISTS = ("profiles", "keys", "vehicle_params")
 
     def _refresh(self) -> None:
@@ -209,12 +215,6 @@ class Fleet:
         self.n += other.n
         self._refresh()
 
-    def _update_extra(self) -> None:
-        ph = np.minimum(self._extra_phase + self._extra_rate * self.dt_s, 1.0)
-        self._extra_phase = ph
-        t = ph * ph * (3.0 - 2.0 * ph)
-        self.extra_offset_m = self._extra_from * (1.0 - t)
-
     def _perceive(self, idx: np.ndarray, v: np.ndarray) -> None:
         veh = self.vehicle
         if len(idx) == self.n:
@@ -225,13 +225,13 @@ class Fleet:
                          self.near_distance[idx], self.far_preview[idx], s_hint=self.s_m[idx],
                          hint_is_close=self._tracked)
         self.s_m[idx], self.d_m[idx] = a.s_m, a.d_m
-        extra = self.extra_offset_m[idx]
         Dn = self.near_distance[idx]
         full = len(idx) == self.n
         # the preferred pose: on the preferred path at s, heading along it
         lead = (self._path_lead if full else self._path_lead[idx]) * v
-        d_here = self.preferred_offset_at(a.s_m + lead, idx) + extra
-        d_near = self.preferred_offset_at(a.s_m + lead + Dn, idx) + extra
+        s_here, s_near = a.s_m + lead, a.s_m + lead + Dn
+        d_here = self.preferred_offset_at(s_here, idx) + self.extra_offset_at(s_here, idx)
+        d_near = self.preferred_offset_at(s_near, idx) + self.extra_offset_at(s_near, idx)
         px, py, h, _, _ = self.lines.frame(self.line if full else self.line[idx], a.s_m)
         yaw_p = h + np.arctan2(d_near - d_here, Dn)
         px, py = px - d_here * np.sin(h), py + d_here * np.cos(h)
@@ -266,7 +266,6 @@ class Fleet:
             elif due.any():
                 idx = np.flatnonzero(due)
                 self._perceive(idx, v[idx])
-        self._update_extra()
         delta = self.driver.step(self.e_near, self.e_far)
         self.vehicle.step(delta, v)
         self.s_m = self.s_m + v * self.dt_s

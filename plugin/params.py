@@ -63,9 +63,10 @@ def from_mapping(cls: type, data: Mapping[str, Any], where: str) -> Any:
             raise ProfileError(
                 f"{where}: key '{key}' must be a number, got {type(value).__name__} {value!r}"
             )
-    obj = cls(**{k: float(v) for k, v in data.items()})
-    check_ranges(obj, where)
-    return obj
+    try:
+        return cls(**{k: float(v) for k, v in data.items()})
+    except ProfileError as exc:
+        raise ProfileError(f"{where}: {exc}") from None
 
 
 def to_mapping(obj: Any) -> dict[str, float]:

@@ -142,7 +142,8 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     far_lin_v = -d / dvp - dpsi + qk[:, 2] * dvp / 2.0
 
     cx, cy, ch, ck, cw = qx[:, 3:], qy[:, 3:], qh[:, 3:], qk[:, 3:], qw[:, 3:]
-    kmean = ck.mean(axis=1)
+    # mean curvature over the range, from the heading change (continuous in s)
+    kmean = (ch[:, -1] - ch[:, 0]) / (dmax - dmin)
     side = np.where(np.abs(kmean) > STRAIGHT_CURVATURE, np.sign(kmean), 0.0)
     off = 0.5 * cw * side[:, None]
     ex, ey = cx - off * np.sin(ch), cy + off * np.cos(ch)
@@ -173,7 +174,11 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     wt = np.where(side != 0, _smooth((np.abs(kmean) - STRAIGHT_CURVATURE) / CURVATURE_FADE), 0.0)
     fx = wt * t_x + (1.0 - wt) * qx[:, 2]
     fy = wt * t_y + (1.0 - wt) * qy[:, 2]
-    far, far_dist = _bearing(fx, fy, x, y, yaw)
+    # the extreme bearing (parabolic estimate) is continuous in the pose; blend bearings
+    t_bear = side * (y1 - 0.25 * (y0 - y2) * delta)
+    t_bear = np.where(side != 0, t_bear, v_bear)
+    far = wt * t_bear + (1.0 - wt) * v_bear
+    far_dist = wt * t_range + (1.0 - wt) * v_range
     far_s = wt * t_s + (1.0 - wt) * v_s
 
     # linear far angle: eq. 29 at the tangent point, Dfar / R_v, R_v the vehicle radius

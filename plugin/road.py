@@ -370,8 +370,8 @@ class ReferenceLine:
     def width_at(self, s):
         return self.lines.width_at(self.id, s)
 
-    def project(self, x, y, s_hint=None, window_m: float = 8.0):
-        return self.lines.project(self.id, x, y, s_hint, window_m)
+    def project(self, x, y, s_hint=None, window_m: float = 8.0, hint_is_close: bool = False):
+        return self.lines.project(self.id, x, y, s_hint, window_m, hint_is_close)
 
     def edges(self, s):
         """Left and right lane edge points at s: ``(xl, yl), (xr, yr)`` (m)."""

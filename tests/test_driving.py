@@ -1,0 +1,102 @@
+"""Acceptance: the built-in profiles drive the whole test highway like the seed's drivers.
+
+One closed-loop run per speed (all three profiles in one fleet, 100 Hz, the whole 14 km).
+Curves are the design curves of ``sections.csv``; metrics as defined in
+:mod:`nlk.calibration.metrics`.
+"""
+
+import numpy as np
+import pytest
+
+from nlk.calibration.metrics import summarize
+from nlk.plugin.jobs import MPH, highway_curves, highway_road
+from nlk.plugin.profiles import builtin_profiles
+from nlk.plugin.simulate import simulate
+from nlk.plugin.stability import check_stability
+
+NAMES = ("balanced", "cautious", "aggressive")
+
+
+@pytest.fixture(scope="module")
+def road():
+    return highway_road(0)
+
+
+@pytest.fixture(scope="module", params=[65.0, 75.0], ids=["65mph", "75mph"])
+def run(request, road):
+    profiles = builtin_profiles()
+    res = simulate(road, profiles, request.param * MPH, seed=7, keys=list(NAMES))
+    curves = highway_curves(0)
+    summ = {p.name: summarize(log, road, curves) for p, log in zip(profiles, res.logs)}
+    return {"logs": dict(zip(NAMES, res.logs)), "summary": summ, "speed_mph": request.param, "road": road}
+
+
+def _mean(summ, key):
+    return float(np.mean([c[key] for c in summ["curves"]]))
+
+
+def test_whole_route_completed(run, road):
+    for name, log in run["logs"].items():
+        assert log["s_m"][-1] >= road.length_m - 1.0, name
+        assert log["time_s"][1] - log["time_s"][0] == pytest.approx(0.01)
+
+
+def test_stays_in_lane_and_on_road(run):
+    """Centre of gravity inside the lane; body corners on the two-lane road."""
+    W, Lb = 1.8, 4.6
+    for name, log in run["logs"].items():
+        d = log["lateral_offset_m"]
+        assert np.max(np.abs(d)) < 2.0, name
+        rel = log["relative_yaw_rad"]
+        reach = 0.5 * W * np.cos(rel) + 0.5 * Lb * np.abs(np.sin(rel))
+        assert np.min(d - reach) > -2.0, name   # right road edge
+        assert np.max(d + reach) < 6.0, name    # left road edge (lane 1's left edge)
+
+
+def test_no_growing_oscillation(run):
+    """Lateral wander on the last straights is not larger than on the first ones, and the
+    linearised closed loop is stable from 10 to 45 m/s."""
+    for name, summ in run["summary"].items():
+        sd = [s["sdlp_m"] for s in summ["straights"]]
+        assert max(sd[-3:]) < 2.0 * max(sd[:3]) + 0.05, name
+    for p in builtin_profiles():
+        assert check_stability(p.driver, p.vehicle()) < 0
+
+
+def test_mean_inside_offset_bands(run):
+    s = run["summary"]
+    assert _mean(s["cautious"], "mean_inside_offset_m") <= 0.15
+    assert 0.2 <= _mean(s["balanced"], "mean_inside_offset_m") <= 0.5
+    assert _mean(s["aggressive"], "mean_inside_offset_m") >= 0.5
+
+
+def test_apex_approach_ordering(run):
+    s = run["summary"]
+    a, b, c = (_mean(s[n], "apex_approach_m") for n in ("aggressive", "balanced", "cautious"))
+    assert a < b < c
+
+
+def test_aggressive_swings_out_before_every_curve(run):
+    swing = [c["swing_out_m"] for c in run["summary"]["aggressive"]["curves"]]
+    assert min(swing) >= 0.2
+
+
+def test_cautious_steering_is_jagged(run):
+    s = run["summary"]
+    assert _mean(s["cautious"], "steering_std_deg") >= 1.15 * _mean(s["balanced"], "steering_std_deg")
+
+
+def test_straights_sdlp_and_mean_offset(run):
+    for name, summ in run["summary"].items():
+        assert 0.05 <= summ["sdlp_straights_m"] <= 0.30, name
+        for st in summ["straights"]:
+            assert st["sdlp_m"] <= 0.30, name
+            assert abs(st["mean_offset_m"]) < 0.3, name
+
+
+def test_mean_steering_same_curve_within_5_percent(run):
+    """Table 3.2: on the 650 m curve the three drivers' mean steering angles agree."""
+    s = run["summary"]
+    k = [i for i, c in enumerate(s["balanced"]["curves"]) if abs(c["radius_m"] - 650.0) < 1][0]
+    means = np.array([abs(s[n]["curves"][k]["steering_mean_deg"]) for n in NAMES])
+    assert (means.max() - means.min()) / means.mean() <= 0.05
