@@ -3,14 +3,22 @@
 Control law, per vehicle, front wheel angle delta_f (rad)::
 
     e_n = theta_n(t - tau) - theta_n*      e_f = theta_f(t - tau) - theta_f*
-    u   = Kpn e_n + Kpf e_f + I + m(t),    dI/dt = Kin e_n + Kif e_f   (anti-windup)
+    u   = Kpn e_n + Kpf e_f + I + k_ff delta_ff(t - tau) + m(t)
+    dI/dt = Kin e_n + Kif e_f              (anti-windup)
     T_N d(delta_f)/dt = u - delta_f        (neuromuscular lag; angle and rate limited)
+
+This is the two-level structure of Donges (1978) that the seed cites: the two PI
+controllers on the near and far angle errors are the compensatory level; ``delta_ff`` is
+the anticipatory level, the steady-cornering steering ``(L + K v^2) kappa`` for the
+curvature of the preferred path ``feedforward_time_s`` ahead (an internal model of the
+car, gain ``k_ff``).
 
 The integral of both PI controllers is held in one state ``I`` (the sum of the two
 integrals), which gives the same output as two separate PI controllers but cannot drift
 apart when the two errors cannot both vanish. With ``far_gain_i = 0`` this is the
-Salvucci-Gray law (proportional on the far angle, PI on the near angle). ``m(t)`` is
-coloured motor noise: white noise through a first-order filter with time constant
+Salvucci-Gray law (proportional on the far angle, PI on the near angle). The aim point
+wanders: a slow random offset (``wander_std_m``, ``wander_time_s``) is added to the
+preferred path. ``m(t)`` is coloured motor noise: white noise through a first-order filter with time constant
 ``noise_time_s``, scaled so its standard deviation at the steering wheel is
 ``noise_std_deg``, from a per-vehicle seeded random stream.
 
@@ -60,6 +68,12 @@ class DriverParams:
         far angle is ``(1 - far_anticipation)`` times the angle seen from the preferred
         pose. 1 is Salvucci's law (all of it drives the steering), 0 reacts to the far
         point only when the car leaves its path.
+    feedforward_gain : float
+        Gain of the anticipatory (open-loop) steering from the curvature of the path
+        ahead (-): 1 is a perfect internal model of the car's steady cornering; less
+        under-anticipates (the car runs wide and is corrected), more over-steers.
+    feedforward_time_s : float
+        How far ahead (in time) the curvature for the anticipatory steering is taken (s).
     integral_limit_deg : float
         Anti-windup clamp of the integral state, as front wheel angle (deg).
     integral_error_clamp_deg : float
@@ -74,6 +88,12 @@ class DriverParams:
         Standard deviation of the motor noise at the steering wheel (deg).
     noise_time_s : float
         Correlation time of the motor noise (s).
+    wander_std_m : float
+        Standard deviation of the slow wander of the driver's preferred lateral position
+        (m): drivers do not perceive or correct small offsets, so where they aim drifts.
+        Sets most of the SDLP on straights.
+    wander_time_s : float
+        Correlation time of that wander (s).
     perception_hz : float
         Rate at which the driver samples the near and far points (Hz).
     """
@@ -84,13 +104,17 @@ class DriverParams:
     near_gain_i: float = param(0.04, "1/s", 0.0, 10.0)
     far_gain_p: float = param(0.25, "rad/rad", 0.0, 5.0)
     far_gain_i: float = param(0.0, "1/s", 0.0, 10.0)
-    far_anticipation: float = param(0.5, "-", 0.0, 2.0)
+    far_anticipation: float = param(0.0, "-", 0.0, 2.0)
+    feedforward_gain: float = param(1.0, "-", 0.0, 2.0)
+    feedforward_time_s: float = param(0.8, "s", 0.0, 5.0)
     integral_limit_deg: float = param(20.0, "deg", 0.1, 45.0)
     integral_error_clamp_deg: float = param(4.0, "deg", 0.1, 90.0)
     reaction_delay_s: float = param(0.15, "s", 0.0, 1.0)
     neuromuscular_lag_s: float = param(0.10, "s", 0.0, 1.0)
     noise_std_deg: float = param(0.5, "deg", 0.0, 30.0)
     noise_time_s: float = param(0.5, "s", 0.01, 20.0)
+    wander_std_m: float = param(0.1, "m", 0.0, 1.0)
+    wander_time_s: float = param(6.0, "s", 0.1, 120.0)
     perception_hz: float = param(20.0, "Hz", 1.0, 100.0)
 
     def __post_init__(self) -> None:
@@ -108,11 +132,13 @@ class PathParams:
     Offsets are toward the inside of the curve when positive. Each curve of the road
     (found from its curvature) contributes a smooth offset through key points: 0 at
     ``approach_m`` before the curve, ``-swing_m`` at a quarter of that before it, ``cut_m``
-    from 35 % to 50 % of the curve (the apex), ``exit_m`` at 90 % and 0 at
-    ``exit_length_m`` after it. Cut, swing and exit scale with
+    from 25 % to 50 % of the curve (the apex), ``exit_m`` at 90 % and 0 at
+    ``exit_length_m`` after it (quintic steps between key points, so the path's curvature
+is continuous). Cut, swing and exit scale with
     ``min(1, sqrt(reference_radius_m * |kappa|))`` (tighter curves are cut more, as
     preferred lateral acceleration grows with the square root of curvature). The offset
-    is clipped so the body keeps ``edge_margin_m`` from the lane edges.
+    is clipped so the body keeps ``edge_margin_m`` from the lane edges, or crosses a lane
+    line by at most ``lane_line_crossing_m`` where an adjacent lane gives room.
 
     Attributes
     ----------
@@ -130,6 +156,9 @@ class PathParams:
         Radius at and below which cut, swing and exit apply in full (m).
     edge_margin_m : float
         Clearance between the body and the lane edge the path keeps (m).
+    lane_line_crossing_m : float
+        How far the body may cross a lane line into an adjacent lane in the same direction
+        (m); never beyond a road edge.
     lead_s : float
         Path preview (s): the driver aims for the preferred offset ``lead_s * v`` ahead,
         which makes up for the lag of the closed loop.
@@ -142,6 +171,7 @@ class PathParams:
     exit_length_m: float = param(150.0, "m", 10.0, 1000.0)
     reference_radius_m: float = param(600.0, "m", 10.0, 1e5)
     edge_margin_m: float = param(0.1, "m", -1.0, 2.0)
+    lane_line_crossing_m: float = param(0.0, "m", 0.0, 2.0)
     lead_s: float = param(1.5, "s", 0.0, 10.0)
 
     def __post_init__(self) -> None:
@@ -208,24 +238,41 @@ def find_curves(s: np.ndarray, kappa: np.ndarray, smooth_m: float = 20.0, thresh
     return out
 
 
-def _smoothstep(t):
+def smootherstep(t):
+    """Quintic step 0 -> 1 on [0, 1] with zero first and second derivatives at both ends
+    (so a path built from it has continuous curvature)."""
     t = np.clip(t, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    return t * t * t * (t * (6.0 * t - 15.0) + 10.0)
 
 
 def _keyframe_curve(s, keys):
-    """Smoothstep interpolation through (position, value) keys, 0 outside."""
+    """Quintic interpolation through (position, value) keys, 0 outside (C2 continuous)."""
     out = np.zeros_like(s)
     for (s0, v0), (s1, v1) in zip(keys[:-1], keys[1:]):
         if s1 <= s0:
             continue
         sel = (s >= s0) & (s < s1)
-        out[sel] = v0 + (v1 - v0) * _smoothstep((s[sel] - s0) / (s1 - s0))
+        out[sel] = v0 + (v1 - v0) * smootherstep((s[sel] - s0) / (s1 - s0))
     return out
 
 
+def path_limits(width_m, path: PathParams, body_width_m: float = 1.8, left_clearance_m: float = 0.0,
+                right_clearance_m: float = 0.0):
+    """Lowest and highest lateral offset (m) the preferred path may take.
+
+    The body keeps ``edge_margin_m`` inside the lane, and may cross a lane line by up to
+    ``lane_line_crossing_m`` where there is room beyond it (an adjacent lane in the same
+    direction).
+    """
+    base = 0.5 * np.asarray(width_m, float) - 0.5 * body_width_m - path.edge_margin_m
+    upper = np.maximum(base + min(path.lane_line_crossing_m, left_clearance_m), 0.0)
+    lower = -np.maximum(base + min(path.lane_line_crossing_m, right_clearance_m), 0.0)
+    return lower, upper
+
+
 def preferred_offset(s: np.ndarray, kappa: np.ndarray, width_m: np.ndarray, path: PathParams,
-                     body_width_m: float = 1.8) -> np.ndarray:
+                     body_width_m: float = 1.8, left_clearance_m: float = 0.0,
+                     right_clearance_m: float = 0.0) -> np.ndarray:
     """Preferred lateral offset d*(s) on a road grid (m, positive left).
 
     Parameters
@@ -236,6 +283,8 @@ def preferred_offset(s: np.ndarray, kappa: np.ndarray, width_m: np.ndarray, path
         The driver's preferred-path parameters.
     body_width_m : float
         Vehicle width (m), for the clearance to the lane edges.
+    left_clearance_m, right_clearance_m : float
+        Room beyond the lane's edges (m), see :func:`path_limits`.
     """
     d = np.zeros_like(s)
     for c in find_curves(s, kappa):
@@ -245,14 +294,14 @@ def preferred_offset(s: np.ndarray, kappa: np.ndarray, width_m: np.ndarray, path
         keys = [
             (a - path.approach_m, 0.0),
             (a - 0.25 * path.approach_m, -path.swing_m * scale),
-            (a + 0.35 * Lc, path.cut_m * scale),
+            (a + 0.25 * Lc, path.cut_m * scale),
             (a + 0.50 * Lc, path.cut_m * scale),
             (a + 0.90 * Lc, path.exit_m * scale),
             (b + path.exit_length_m, 0.0),
         ]
         d += sg * _keyframe_curve(s, keys)
-    limit = np.maximum(0.5 * width_m - 0.5 * body_width_m - path.edge_margin_m, 0.0)
-    return np.clip(d, -limit, limit)
+    lower, upper = path_limits(width_m, path, body_width_m, left_clearance_m, right_clearance_m)
+    return np.minimum(np.maximum(d, lower), upper)
 
 
 def vehicle_seed(seed: int, key: str) -> np.random.SeedSequence:
@@ -294,7 +343,7 @@ class DriverArray:
         self.max_rate = np.deg2rad(np.asarray(max_steering_wheel_rate_degps, float)) / self.ratio * self.dt_s
         self.delay_steps = np.round(P["reaction_delay_s"] / self.dt_s).astype(int)
         self._buf_len = int(self.delay_steps.max(initial=0)) + 1
-        self._buf = np.zeros((self._buf_len, n, 2))
+        self._buf = np.zeros((self._buf_len, n, 3))
         self._head = 0
         lag = P["neuromuscular_lag_s"]
         self.lag_alpha = np.where(lag > 0, 1.0 - np.exp(-self.dt_s / np.maximum(lag, 1e-12)), 1.0)
@@ -305,21 +354,26 @@ class DriverArray:
         self.error_clamp = np.deg2rad(P["integral_error_clamp_deg"])
         self.keys = list(keys)
         self._rngs = [np.random.default_rng(vehicle_seed(seed, k)) for k in self.keys]
-        self._chunk = np.zeros((n, _NOISE_CHUNK))
+        self._chunk = np.zeros((n, _NOISE_CHUNK, 2))
         self._chunk_pos = np.full(n, _NOISE_CHUNK)
         self._cols = np.arange(n)
         self.integral = np.zeros(n)
         self.delta_f = np.zeros(n)
         self.noise = np.zeros(n)
-        # start the noise in its stationary distribution
-        self.noise = self._white() * np.deg2rad(P["noise_std_deg"]) / self.ratio
+        aw = np.exp(-self.dt_s / P["wander_time_s"])
+        self.wander_a = aw
+        self.wander_b = np.sqrt(1.0 - aw * aw) * P["wander_std_m"]
+        # start both noises in their stationary distributions
+        w = self._white()
+        self.noise = w[:, 0] * np.deg2rad(P["noise_std_deg"]) / self.ratio
+        self.wander_m = w[:, 1] * P["wander_std_m"]
 
     def _white(self) -> np.ndarray:
-        """The next white-noise sample of every vehicle's own stream."""
+        """The next two white-noise samples (motor, wander) of every vehicle's own stream, (N, 2)."""
         pos = self._chunk_pos
         if pos.max(initial=0) >= _NOISE_CHUNK:
             for i in np.flatnonzero(pos >= _NOISE_CHUNK):
-                self._chunk[i] = self._rngs[i].standard_normal(_NOISE_CHUNK)
+                self._chunk[i] = self._rngs[i].standard_normal((_NOISE_CHUNK, 2))
                 pos[i] = 0
         w = self._chunk[self._cols, pos]
         self._chunk_pos = pos + 1
@@ -327,7 +381,8 @@ class DriverArray:
 
     # per-vehicle arrays (first axis = vehicle) and lists, for take/concat
     _ARRAYS = ("ratio", "max_delta", "max_rate", "delay_steps", "lag_alpha", "noise_a", "noise_b",
-               "integral_limit", "error_clamp", "_chunk", "_chunk_pos", "integral", "delta_f", "noise")
+               "wander_a", "wander_b", "integral_limit", "error_clamp", "_chunk", "_chunk_pos", "integral",
+               "delta_f", "noise", "wander_m")
     _LISTS = ("params", "keys", "_rngs")
 
     def _delay_line(self, length: int) -> np.ndarray:
@@ -372,9 +427,9 @@ class DriverArray:
         out._cols = np.arange(out.n)
         return out
 
-    def prime(self, errors: np.ndarray) -> None:
-        """Fill the delay line with the given errors (shape (N, 2)), e.g. at start."""
-        self._buf[:] = errors[None]
+    def prime(self, inputs: np.ndarray) -> None:
+        """Fill the delay line with (e_near, e_far, feedforward), shape (N, 3), e.g. at start."""
+        self._buf[:] = inputs[None]
 
     def set_steering(self, delta_f_rad, integral=None) -> None:
         """Initialise the steering state (front wheel angle, rad) and the integral."""
@@ -382,22 +437,36 @@ class DriverArray:
         self.integral = self.delta_f.copy() if integral is None else np.broadcast_to(
             np.asarray(integral, float), (self.n,)).copy()
 
-    def step(self, e_near: np.ndarray, e_far: np.ndarray) -> np.ndarray:
-        """One step: push the current angle errors, act on the delayed ones.
+    def step(self, e_near: np.ndarray, e_far: np.ndarray, feedforward: np.ndarray) -> np.ndarray:
+        """One step: push the current inputs, act on the delayed ones.
 
-        Returns the front wheel angles (rad), shape (N,).
+        Parameters
+        ----------
+        e_near, e_far : ndarray, shape (N,)
+            Near and far angle errors (rad).
+        feedforward : ndarray, shape (N,)
+            Anticipatory front wheel angle (rad).
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Front wheel angles (rad).
         """
         P = self.P
         buf = self._buf
         head = self._head
         buf[head, :, 0] = e_near
         buf[head, :, 1] = e_far
+        buf[head, :, 2] = feedforward
         idx = (head - self.delay_steps) % self._buf_len
         cols = self._cols
         en = buf[idx, cols, 0]
         ef = buf[idx, cols, 1]
+        ff = buf[idx, cols, 2]
         self._head = (head + 1) % self._buf_len
-        self.noise = self.noise_a * self.noise + self.noise_b * self._white()
+        w = self._white()
+        self.noise = self.noise_a * self.noise + self.noise_b * w[:, 0]
+        self.wander_m = self.wander_a * self.wander_m + self.wander_b * w[:, 1]
         c = self.error_clamp
         di = (P["near_gain_i"] * np.minimum(np.maximum(en, -c), c)
               + P["far_gain_i"] * np.minimum(np.maximum(ef, -c), c)) * self.dt_s
@@ -405,7 +474,7 @@ class DriverArray:
         sat = (np.abs(self.delta_f) >= self.max_delta) & (np.sign(di) == np.sign(self.delta_f))
         lim = self.integral_limit
         self.integral = np.minimum(np.maximum(self.integral + np.where(sat, 0.0, di), -lim), lim)
-        u = P["near_gain_p"] * en + P["far_gain_p"] * ef + self.integral + self.noise
+        u = P["near_gain_p"] * en + P["far_gain_p"] * ef + self.integral + ff + self.noise
         rate = self.max_rate
         step = np.minimum(np.maximum(self.lag_alpha * (u - self.delta_f), -rate), rate)
         self.delta_f = np.minimum(np.maximum(self.delta_f + step, -self.max_delta), self.max_delta)

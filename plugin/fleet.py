@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .driver import DriverArray, preferred_offset
+from .driver import DriverArray, path_limits, preferred_offset, smootherstep
 from .perception import Angles, perceive, wrap_angle
 from .profiles import Profile, load_profile
 from .road import RoadLines
@@ -66,12 +66,18 @@ class Fleet:
         self.far_preview = P["far_preview_s"]
         self.far_anticipation = P["far_anticipation"]
         self._path_lead = np.array([p.path.lead_s for p in self.profiles])
+        self._ff_gain = P["feedforward_gain"]
+        self._ff_time = P["feedforward_time_s"]
+        # steady cornering: delta = (L + K v^2) kappa; store L and K per vehicle
+        self._steer_gain = np.array([[v.wheelbase_m, v.understeer_gradient] for v in self.vehicle_params]).reshape(n, 2)
         self.perception_every = np.maximum(np.round(1.0 / (P["perception_hz"] * dt_s)).astype(int), 1)
         pe = self.perception_every
         self._uniform_every = int(pe[0]) if n and np.all(pe == pe[0]) else 0
         self._all = np.arange(n)
         self._path_cache: dict = {}
         self._path_grid = np.zeros(0)
+        self._path_lower = np.zeros(0)
+        self._path_upper = np.zeros(0)
         self._path_off = np.zeros(n, int)
         self._path_cnt = np.zeros(n, int)
         self._assign_paths(np.arange(n))
@@ -80,6 +86,7 @@ class Fleet:
         self.d_m = np.zeros(n)
         self.e_near = np.zeros(n)
         self.e_far = np.zeros(n)
+        self.feedforward = np.zeros(n)
         self.desired_offset_m = np.zeros(n)
         self._extra_from = np.zeros(n)
         self._extra_s0 = np.zeros(n)
@@ -95,17 +102,30 @@ class Fleet:
             key = (int(self.line[i]), self.profiles[i].path, self.vehicle_params[i].width_m)
             if key not in self._path_cache:
                 g = self.lines.grid(key[0])
-                dstar = preferred_offset(g["s"], g["k"], g["w"], key[1], key[2])
+                args = (key[1], key[2], g["left_clearance_m"], g["right_clearance_m"])
+                dstar = preferred_offset(g["s"], g["k"], g["w"], *args)
+                lower, upper = path_limits(g["w"], *args)
                 self._path_cache[key] = (len(self._path_grid), len(dstar))
                 self._path_grid = np.concatenate([self._path_grid, dstar])
+                self._path_lower = np.concatenate([self._path_lower, lower])
+                self._path_upper = np.concatenate([self._path_upper, upper])
             self._path_off[i], self._path_cnt[i] = self._path_cache[key]
 
-    def preferred_offset_at(self, s_m, idx=None) -> np.ndarray:
-        """Preferred offset d* (m) of vehicles ``idx`` (default all) at arc lengths ``s_m``."""
+    def _path_index(self, s_m, idx):
         idx = slice(None) if idx is None else idx
         off, cnt = self._path_off[idx], self._path_cnt[idx]
         j = np.minimum(np.maximum(np.rint(np.asarray(s_m) * (1.0 / self.lines.spacing_m)).astype(int), 0), cnt - 1)
-        return self._path_grid[off + j]
+        return off + j
+
+    def preferred_offset_at(self, s_m, idx=None) -> np.ndarray:
+        """Preferred offset d* (m) of vehicles ``idx`` (default all) at arc lengths ``s_m``."""
+        return self._path_grid[self._path_index(s_m, idx)]
+
+    def _aim_offset(self, s_m, idx, wander) -> np.ndarray:
+        """Preferred offset plus wander, within the path's limits, plus any lane change (m)."""
+        j = self._path_index(s_m, idx)
+        d = np.minimum(np.maximum(self._path_grid[j] + wander, self._path_lower[j]), self._path_upper[j])
+        return d + self.extra_offset_at(s_m, idx)
 
     # ------------------------------------------------------------------ state
     def place(self, s_m, d_m=0.0, dpsi_rad=0.0, speed_mps=30.0) -> None:
@@ -138,8 +158,9 @@ class Fleet:
         self._perceive(np.arange(n), v)
         self._tracked = True
         P = self.driver.P
-        self.driver.prime(np.column_stack([self.e_near, self.e_far]))
-        self.driver.set_steering(delta, delta - P["near_gain_p"] * self.e_near - P["far_gain_p"] * self.e_far)
+        self.driver.prime(np.column_stack([self.e_near, self.e_far, self.feedforward]))
+        self.driver.set_steering(delta, delta - P["near_gain_p"] * self.e_near - P["far_gain_p"] * self.e_far
+                                 - self.feedforward)
         self.step_count = 0
 
     def change_line(self, idx, new_line_ids, duration_s: float = 6.0) -> None:
@@ -158,19 +179,21 @@ class Fleet:
         # the offset to remove, as a function of distance along the new line (so the
         # driver's path preview sees the lane change coming)
         self._extra_from[idx] = d - self.preferred_offset_at(s, idx)
-        self._extra_s0[idx] = s
+        # the ramp starts where the driver's path preview looks now, so all of it is seen
+        self._extra_s0[idx] = s + self._path_lead[idx] * self._speed[idx]
         self._extra_len[idx] = np.maximum(float(duration_s) * self._speed[idx], 1.0)
         self._perceive(idx, self._speed[idx])
 
     def extra_offset_at(self, s_m, idx=None) -> np.ndarray:
         """The remaining lane-change offset (m) of vehicles ``idx`` at arc lengths ``s_m``."""
         idx = slice(None) if idx is None else idx
-        u = np.minimum(np.maximum((np.asarray(s_m) - self._extra_s0[idx]) / self._extra_len[idx], 0.0), 1.0)
-        return self._extra_from[idx] * (1.0 - u * u * (3.0 - 2.0 * u))
+        u = (np.asarray(s_m) - self._extra_s0[idx]) / self._extra_len[idx]
+        return self._extra_from[idx] * (1.0 - smootherstep(u))
 
     # ------------------------------------------------------------------ membership
     _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "perception_every",
-               "s_m", "d_m", "e_near", "e_far", "desired_offset_m", "_extra_from", "_extra_s0",
+               "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m", "_ff_gain", "_ff_time",
+               "_steer_gain", "_extra_from", "_extra_s0",
                "_extra_len", "_speed")
     _LISTS = ("profiles", "keys", "vehicle_params")
 
@@ -230,9 +253,11 @@ class Fleet:
         # the preferred pose: on the preferred path at s, heading along it
         lead = (self._path_lead if full else self._path_lead[idx]) * v
         s_here, s_near = a.s_m + lead, a.s_m + lead + Dn
-        d_here = self.preferred_offset_at(s_here, idx) + self.extra_offset_at(s_here, idx)
-        d_near = self.preferred_offset_at(s_near, idx) + self.extra_offset_at(s_near, idx)
+        wander = self.driver.wander_m if full else self.driver.wander_m[idx]
         px, py, h, _, _ = self.lines.frame(self.line if full else self.line[idx], a.s_m)
+        # the aim point wanders, within the path's clearance to the lane edges
+        d_here = self._aim_offset(s_here, idx, wander)
+        d_near = self._aim_offset(s_near, idx, wander)
         yaw_p = h + np.arctan2(d_near - d_here, Dn)
         px, py = px - d_here * np.sin(h), py + d_here * np.cos(h)
         # desired angles: as seen from the preferred pose; a share of the far angle is kept
@@ -241,6 +266,18 @@ class Fleet:
         far_p = wrap_angle(np.arctan2(a.far_y_m - py, a.far_x_m - px) - yaw_p)
         antic = self.far_anticipation if full else self.far_anticipation[idx]
         self.desired_offset_m[idx] = d_here
+        # anticipatory steering: steady cornering for the preferred path's curvature ahead
+        s_ff = a.s_m + (self._ff_time if full else self._ff_time[idx]) * v
+        h2 = 5.0
+        line = self.line if full else self.line[idx]
+        dm = self.preferred_offset_at(s_ff - h2, idx) + self.extra_offset_at(s_ff - h2, idx)
+        d0 = self.preferred_offset_at(s_ff, idx) + self.extra_offset_at(s_ff, idx)
+        dp = self.preferred_offset_at(s_ff + h2, idx) + self.extra_offset_at(s_ff + h2, idx)
+        kp = (self.lines.heading_at(line, s_ff + h2) - self.lines.heading_at(line, s_ff - h2)) / (2 * h2)
+        kp = kp + (dp - 2.0 * d0 + dm) / (h2 * h2)
+        sg = self._steer_gain if full else self._steer_gain[idx]
+        gain = self._ff_gain if full else self._ff_gain[idx]
+        self.feedforward[idx] = gain * (sg[:, 0] + sg[:, 1] * v * v) * kp
         self.e_near[idx] = a.near_rad - near_p
         self.e_far[idx] = a.far_rad - (1.0 - antic) * far_p
         if len(idx) == self.n:
@@ -266,7 +303,7 @@ class Fleet:
             elif due.any():
                 idx = np.flatnonzero(due)
                 self._perceive(idx, v[idx])
-        delta = self.driver.step(self.e_near, self.e_far)
+        delta = self.driver.step(self.e_near, self.e_far, self.feedforward)
         self.vehicle.step(delta, v)
         self.s_m = self.s_m + v * self.dt_s
         self.step_count += 1

@@ -24,7 +24,11 @@ def highway_road(lane_index: int = 0, net_file=None) -> ReferenceLine:
     """The test highway's lane ``lane_index`` as a reference line."""
     from nlk.networks import LANE_WIDTH_M, lane_centerline
 
-    return ReferenceLine(lane_centerline(lane_index, net_file), LANE_WIDTH_M, name=f"test highway lane {lane_index}")
+    # two lanes in one direction: the other lane is room beyond this lane's inner edge
+    left = LANE_WIDTH_M if lane_index == 0 else 0.0
+    right = LANE_WIDTH_M if lane_index == 1 else 0.0
+    return ReferenceLine(lane_centerline(lane_index, net_file), LANE_WIDTH_M, name=f"test highway lane {lane_index}",
+                         left_clearance_m=left, right_clearance_m=right)
 
 
 def highway_curves(lane_index: int = 0) -> list[dict]:

@@ -56,7 +56,8 @@ class RoadLines:
         self._build()
 
     # ----------------------------------------------------------------- construction
-    def add(self, points, lane_width_m=4.0, name: str = "") -> int:
+    def add(self, points, lane_width_m=4.0, name: str = "", left_clearance_m: float = 0.0,
+            right_clearance_m: float = 0.0) -> int:
         """Add a lane centre polyline; returns its line id.
 
         Parameters
@@ -67,6 +68,10 @@ class RoadLines:
             Lane width (m), constant or per vertex.
         name : str
             A label used in error messages.
+        left_clearance_m, right_clearance_m : float
+            Drivable width beyond the lane's left and right edge (m): the width of an
+            adjacent lane in the same direction, 0 for a road edge or an opposing lane.
+            Preferred paths may cut across a lane line only into such room.
         """
         where = name or f"line {len(self._parts)}"
         pts = _clean_polyline(points, where)
@@ -82,7 +87,10 @@ class RoadLines:
         width = width[keep]
         if not np.all(np.isfinite(width)) or np.any(width <= 0):
             raise RoadError(f"{where}: lane width must be positive and finite")
-        self._parts.append(self._grid(pts, width))
+        part = self._grid(pts, width)
+        part["lc"] = float(left_clearance_m)
+        part["rc"] = float(right_clearance_m)
+        self._parts.append(part)
         self._build()
         return len(self._parts) - 1
 
@@ -144,7 +152,9 @@ class RoadLines:
     def grid(self, line: int) -> dict:
         """Grid arrays of one line: s, x, y, h (heading), k (curvature), w (width)."""
         p = self._parts[line]
-        return {k: p[k] for k in ("s", "x", "y", "h", "k", "w")}
+        out = {k: p[k] for k in ("s", "x", "y", "h", "k", "w")}
+        out["left_clearance_m"], out["right_clearance_m"] = p["lc"], p["rc"]
+        return out
 
     # ----------------------------------------------------------------- lookups
     def _locate(self, line, s):
@@ -342,11 +352,15 @@ class ReferenceLine:
         Lane width (m).
     spacing_m : float
         Grid spacing (m).
+    left_clearance_m, right_clearance_m : float
+        Drivable width beyond the lane's edges (m), see :meth:`RoadLines.add`.
     """
 
-    def __init__(self, points, lane_width_m=4.0, spacing_m: float = 1.0, name: str = "") -> None:
+    def __init__(self, points, lane_width_m=4.0, spacing_m: float = 1.0, name: str = "",
+                 left_clearance_m: float = 0.0, right_clearance_m: float = 0.0) -> None:
         self.lines = RoadLines(spacing_m)
-        self.id = self.lines.add(points, lane_width_m, name=name)
+        self.id = self.lines.add(points, lane_width_m, name=name, left_clearance_m=left_clearance_m,
+                                 right_clearance_m=right_clearance_m)
 
     @property
     def length_m(self) -> float:

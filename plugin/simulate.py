@@ -155,6 +155,8 @@ def simulate(road: ReferenceLine, profiles: Sequence[Profile | str], speed_mps=N
                 progress(frac)
         fleet.step(v)
     wall = time.perf_counter() - t0
+    if progress is not None:
+        progress(1.0)
     logs = []
     for i in range(n):
         m = min(done_at[i], k_rec)

@@ -68,7 +68,13 @@ def test_lane_change_steers_across_smoothly(road):
     pts = sections_polyline([("straight", 2000, 0)])
     right = lines.add(pts - [0, 2.0])
     left = lines.add(pts + [0, 2.0])
-    f = Fleet(lines, ["balanced"], [right], seed=1)
+    import dataclasses
+
+    from nlk.plugin.profiles import load_profile
+
+    quiet = load_profile("balanced")
+    quiet = dataclasses.replace(quiet, driver=quiet.driver.replace(noise_std_deg=0.0, wander_std_m=0.0))
+    f = Fleet(lines, [quiet], [right], seed=1)
     f.place(100.0, 0.0, 0.0, 30.0)
     f.change_line([0], [left])  # default: 6 s, a typical highway lane change
     ys = []

@@ -64,6 +64,7 @@ class LaneNetwork:
         self._lanes: dict[str, Lane] = {}
         self._chains: dict[tuple, Chain] = {}
         self._lane_count: dict[str, int] = {}
+        self.by_line: dict[int, Chain] = {}
 
     # ------------------------------------------------------------------ lanes
     def lane(self, lane_id: str) -> Lane:
@@ -140,6 +141,7 @@ class LaneNetwork:
             ch = Chain(ids, starts, factors, line, float(self.lines.length[line]), 0.0, end,
                        {i: k for k, i in enumerate(ids)})
             self._chains[ids] = ch
+            self.by_line[line] = ch
         # base distance is per vehicle (kept by the controller); return the shared chain
         return ch
 

@@ -1,0 +1,11 @@
+"""SUMO adapter of NLK: steer SUMO ego vehicles with NLK driver profiles.
+
+``NLKController`` is a step listener for libsumo or TraCI; see :mod:`nlk.plugin.sumo.example`.
+"""
+
+from .controller import PARAM_KEY, Event, NLKController
+from .frames import front_to_cg_m, model_to_sumo, sumo_to_model
+from .recorder import LogRecorder
+
+__all__ = ["NLKController", "LogRecorder", "Event", "PARAM_KEY", "sumo_to_model", "model_to_sumo",
+           "front_to_cg_m"]

@@ -1,0 +1,697 @@
+"""NLKController: NLK driver profiles steer SUMO ego vehicles every SUMO step.
+
+Split of work (research notes section 6): SUMO owns the longitudinal position, the speed
+and the lane-change decisions; the NLK :class:`~nlk.plugin.fleet.Fleet` owns the lateral
+offset, heading error, yaw rate and sideslip. Each SUMO step (as a step listener):
+
+1. membership: departed vehicles that are egos are placed in the Fleet in steady state at
+   SUMO's position; arrived, teleporting, removed, stopped and unfollowable egos are handed
+   back to SUMO's own lateral model (one warning per vehicle) and taken back when they can be;
+2. read lane, lane position and speed of all egos (subscriptions);
+3. step the Fleet at its internal 100 Hz for ``step_length / 0.01`` sub-steps at SUMO's speed;
+4. re-anchor: shift each model vehicle along its line so its front bumper sits at SUMO's
+   lane position (keeping lateral offset and heading error);
+5. lane changes SUMO wants (its lane-change model runs with its own execution switched off)
+   are driven by the NLK driver (:meth:`Fleet.change_line`); the SUMO lane is switched
+   (``moveTo``) when the vehicle's front crosses into the new lane;
+6. write the lateral offset of the front bumper with ``setLateralLanePosition``.
+
+All per-vehicle model work is array code; the only Python loops are the thin loops over
+SUMO getters/setters that libsumo requires.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..fleet import Fleet
+from ..profiles import load_profile
+from ..road import RoadLines
+from .frames import front_to_cg_m, model_to_sumo, sumo_to_model
+from .lanes import LaneNetwork
+
+log = logging.getLogger("nlk.sumo")
+
+PARAM_KEY = "nlk.profile"
+# traci constants (same values in libsumo)
+_VAR_LANE_ID, _VAR_LANEPOSITION, _VAR_SPEED = 0x51, 0x56, 0x40
+_VAR_DEPARTED, _VAR_ARRIVED, _VAR_TELEPORT_START = 0x74, 0x7A, 0x76
+_LCA_LEFT, _LCA_RIGHT = 2, 4
+_LCA_REASONS = 8 | 16 | 32 | 64  # strategic, cooperative, speed gain, keep right
+_LCA_BLOCKED = 268459520
+_LCA_TRACI = 512
+
+
+@dataclass
+class Event:
+    time_s: float
+    vehicle: str
+    kind: str      # attach, handback, retake, arrived, lane_change
+    reason: str = ""
+
+
+def _api_module(api):
+    if api is not None:
+        return api
+    import libsumo
+    try:
+        if libsumo.simulation.isLoaded():
+            return libsumo
+    except Exception:  # pragma: no cover - libsumo without simulation
+        pass
+    import traci
+    return traci
+
+
+try:  # a real traci.StepListener subclass, so traci's addStepListener accepts it
+    from traci import StepListener as _Base
+except Exception:  # pragma: no cover
+    _Base = object
+
+
+class NLKController(_Base):
+    """Attach NLK driver profiles to SUMO ego vehicles and steer them each SUMO step.
+
+    Parameters
+    ----------
+    api : module, optional
+        ``libsumo`` or ``traci`` (or a traci connection); default: libsumo if it has a
+        simulation loaded, else traci.
+    egos : mapping of vehicle id to profile, or sequence of ids, optional
+        Vehicles to steer (when they depart); a sequence uses ``profiles`` in turn.
+    profiles : sequence of str or Profile
+        Profiles for ``egos`` given as ids and for ``ego_share`` (built-in names or JSON paths).
+    ego_share : float
+        Fraction of all other departing vehicles to steer too (chosen by a hash of
+        (seed, id), so reproducible).
+    use_params : bool
+        Steer vehicles whose vehicle or vType has ``<param key="nlk.profile" value=.../>``.
+    seed : int
+        Run seed (each vehicle's noise stream depends only on (seed, id)).
+    lane_change_s : float
+        Duration over which the driver steers into a new lane (s).
+    recorder : object, optional
+        Receives 100 Hz log blocks (see :class:`nlk.plugin.sumo.recorder.LogRecorder`).
+    """
+
+    def __init__(self, api=None, egos=None, profiles=("balanced",), ego_share: float = 0.0,
+                 use_params: bool = True, seed: int = 0, lane_change_s: float = 8.0,
+                 stop_speed_mps: float = 0.5, resume_speed_mps: float = 3.0, recorder=None,
+                 dt_s: float = 0.01) -> None:
+        self.api = _api_module(api)
+        self.seed = int(seed)
+        self.dt_s = float(dt_s)
+        self._profile_cache: dict = {}
+        self.profiles = [self._profile(p) for p in profiles]
+        if egos is None:
+            self.wanted: dict = {}
+        elif isinstance(egos, dict):
+            self.wanted = {str(k): self._profile(v) for k, v in egos.items()}
+        else:
+            self.wanted = {str(v): self.profiles[i % len(self.profiles)] for i, v in enumerate(egos)}
+        self.ego_share = float(ego_share)
+        self.use_params = bool(use_params)
+        self.lane_change_s = float(lane_change_s)
+        self.stop_speed = float(stop_speed_mps)
+        self.resume_speed = float(resume_speed_mps)
+        self.recorder = recorder
+        self.lines = RoadLines(1.0)
+        self.net = LaneNetwork(self.api, self.lines)
+        self.fleet: Fleet | None = None
+        self.ids: list[str] = []
+        self._n = 0
+        self._t_model = None
+        self.events: list[Event] = []
+        self._warned: set = set()
+        self._handed: dict = {}      # id -> (profile, reason, retry time)
+        self._decided: dict = {}     # id -> profile or None (not an ego)
+        self._lcmode: dict = {}
+        self._subscribed = False
+        self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0}
+        # per-ego state (parallel to fleet order)
+        self._chain: list = []       # chain the model keeps (fleet.line)
+        self._schain: list = []      # chain of the lane SUMO has the vehicle on
+        self._j = np.zeros(0, int)
+        self._sj = np.zeros(0, int)
+        self._base = np.zeros(0)
+        self._f2cg = np.zeros(0)
+        self._changing = np.zeros(0, bool)
+        self._lc_dir = np.zeros(0, int)
+        self._cooldown = np.zeros(0)
+        self._intent_since = np.full(0, np.nan)
+        self._requests: dict = {}
+        self._moved: list = []
+        self.last = {}
+
+    # ------------------------------------------------------------------ public API
+    def step(self, t=0):
+        """Step-listener entry point (libsumo passes 0 as ``t``: the time is read from SUMO)."""
+        self.update()
+        return True
+
+    def attach(self, veh_id: str, profile="balanced") -> None:
+        """Steer ``veh_id`` (now, if it is in the network, else when it departs)."""
+        self.wanted[str(veh_id)] = self._profile(profile)
+        self._decided.pop(str(veh_id), None)
+        if str(veh_id) in self.api.vehicle.getIDList():
+            self._attach([str(veh_id)], [self.wanted[str(veh_id)]], self.api.simulation.getTime())
+
+    def request_lane_change(self, veh_id: str, direction: int) -> None:
+        """Ask the NLK driver of ``veh_id`` to change one lane left (+1) or right (-1)."""
+        self._requests[str(veh_id)] = int(np.sign(direction))
+
+    @property
+    def egos(self) -> list[str]:
+        """Ids of the vehicles NLK steers now, in fleet order."""
+        return list(self.ids)
+
+    def close(self) -> None:
+        """Flush and close the recorder (call before closing SUMO)."""
+        if self.recorder is not None:
+            self.recorder.close(self)
+
+    # ------------------------------------------------------------------ helpers
+    def _profile(self, spec):
+        key = spec if isinstance(spec, str) else id(spec)
+        p = self._profile_cache.get(key)
+        if p is None:
+            p = self._profile_cache[key] = load_profile(spec)
+        return p
+
+    def _warn_once(self, vid: str, msg: str) -> None:
+        if vid not in self._warned:
+            self._warned.add(vid)
+            log.warning("NLK: vehicle %s: %s", vid, msg)
+        else:
+            log.debug("NLK: vehicle %s: %s", vid, msg)
+
+    def _ego_profile(self, vid: str):
+        if vid in self._decided:
+            return self._decided[vid]
+        prof = self.wanted.get(vid)
+        V = self.api.vehicle
+        if prof is None and self.use_params:
+            spec = V.getParameter(vid, PARAM_KEY)
+            if not spec:
+                spec = self.api.vehicletype.getParameter(V.getTypeID(vid), PARAM_KEY)
+            if spec:
+                try:
+                    prof = self._profile(spec)
+                except Exception as exc:
+                    self._warn_once(vid, f"profile {spec!r} cannot be loaded ({exc}); left to SUMO")
+        if prof is None and self.ego_share > 0 and self.profiles:
+            h = zlib.crc32(f"{self.seed}:{vid}".encode()) / 2 ** 32
+            if h < self.ego_share:
+                prof = self.profiles[zlib.crc32(vid.encode()) % len(self.profiles)]
+        self._decided[vid] = prof
+        return prof
+
+    def _subscribe_sim(self) -> None:
+        self.api.simulation.subscribe([_VAR_DEPARTED, _VAR_ARRIVED, _VAR_TELEPORT_START])
+        self._subscribed = True
+
+    # ------------------------------------------------------------------ main update
+    def update(self) -> None:
+        api = self.api
+        t = float(api.simulation.getTime())
+        if not self._subscribed:
+            self._subscribe_sim()
+            departed = list(api.vehicle.getIDList())
+            arrived, teleport = [], []
+        else:
+            r = api.simulation.getSubscriptionResults()
+            departed, arrived, teleport = r.get(_VAR_DEPARTED, ()), r.get(_VAR_ARRIVED, ()), r.get(_VAR_TELEPORT_START, ())
+        self.counters["steps"] += 1
+        # --- leaving egos
+        if self._n:
+            idx = {v: i for i, v in enumerate(self.ids)}
+            gone = []
+            for v in arrived:
+                if v in idx:
+                    gone.append((idx[v], "arrived"))
+            for v in teleport:
+                if v in idx:
+                    gone.append((idx[v], "teleported by SUMO"))
+            if gone:
+                self._handback([g[0] for g in gone], [g[1] for g in gone], t)
+        for v in arrived:
+            self._handed.pop(v, None)
+        # --- read and advance existing egos
+        if self._n:
+            self._advance(t)
+        self._t_model = t
+        # --- new egos and retakes
+        new_ids, new_prof = [], []
+        for v in departed:
+            p = self._ego_profile(v)
+            if p is not None and v not in self._handed:
+                new_ids.append(v)
+                new_prof.append(p)
+        if self._handed and self.counters["steps"] % 10 == 0:
+            self._retake(t, new_ids, new_prof)
+        if new_ids:
+            self._attach(new_ids, new_prof, t)
+        if self.wanted and self.counters["steps"] % 10 == 0:
+            self._check_late(t)
+
+    # ------------------------------------------------------------------ reading
+    def _read(self, ids):
+        """Lane id, lane position and speed of ``ids`` (subscription results)."""
+        res = self.api.vehicle.getAllSubscriptionResults()
+        lanes, pos, spd, missing = [], [], [], []
+        for i, v in enumerate(ids):
+            r = res.get(v)
+            if r is None:
+                missing.append(i)
+                lanes.append("")
+                pos.append(0.0)
+                spd.append(0.0)
+            else:
+                lanes.append(r[_VAR_LANE_ID])
+                pos.append(r[_VAR_LANEPOSITION])
+                spd.append(r[_VAR_SPEED])
+        return lanes, np.array(pos, float), np.array(spd, float), missing
+
+    def _advance(self, t: float) -> None:
+        api, fleet, lines = self.api, self.fleet, self.lines
+        lanes, pos, v, missing = self._read(self.ids)
+        if missing:
+            self._handback(missing, ["removed from the simulation (by another client?)"] * len(missing), t)
+            if not self._n:
+                return
+            keep = np.setdiff1d(np.arange(len(lanes)), missing)
+            lanes = [lanes[i] for i in keep]
+            pos, v = pos[keep], v[keep]
+            fleet = self.fleet
+        bad = [i for i in range(self._n) if v[i] < self.stop_speed]
+        if bad:
+            self._handback(bad, [f"stopped (speed {v[i]:.2f} m/s)" for i in bad], t)
+            if not self._n:
+                return
+            keep = np.setdiff1d(np.arange(len(lanes)), bad)
+            lanes = [lanes[i] for i in keep]
+            pos, v = pos[keep], v[keep]
+            fleet = self.fleet
+        # 1) 100 Hz sub-steps from the model's time to SUMO's time
+        nsub = int(round((t - self._t_model) / self.dt_s)) if self._t_model is not None else 0
+        rec = self.recorder
+        t0 = self._t_model
+        for k in range(max(nsub, 0)):
+            fleet.step(v)
+            if rec is not None:
+                rec.collect(self, t0 + (k + 1) * self.dt_s)
+        self.counters["substeps"] += max(nsub, 0)
+        # 2) where SUMO has the vehicles: arc length of the front on the SUMO lane's line
+        lost, lost_why = [], []
+        sj = self._sj
+        for i, ln in enumerate(lanes):
+            ch = self._schain[i]
+            j = ch.pos.get(ln, -1)
+            if j < 0:
+                # SUMO moved it to another lane: its own lane change, a TraCI request, moveTo
+                if not self._sumo_lane_change(i, ln, t):
+                    lost.append(i)
+                    lost_why.append(f"on lane {ln!r}, which its lane sequence does not contain")
+                continue
+            sj[i] = j
+        if lost:
+            self._handback(lost, lost_why, t)
+            if not self._n:
+                return
+            keep = np.setdiff1d(np.arange(len(lanes)), lost)
+            lanes = [lanes[i] for i in keep]
+            pos, v = pos[keep], v[keep]
+            fleet = self.fleet
+            sj = self._sj
+        sline = np.array([c.line for c in self._schain])
+        starts = np.array([c.starts[j] for c, j in zip(self._schain, sj)])
+        facs = np.array([c.factors[j] for c, j in zip(self._schain, sj)])
+        s_sumo = starts + pos * facs
+        # 3) re-anchor the model's longitudinal position to SUMO's
+        veh = fleet.vehicle
+        fx, fy, _ = model_to_sumo(veh.x_m, veh.y_m, veh.yaw_rad, self._f2cg)
+        s_fm, _ = lines.project(sline, fx, fy, s_hint=s_sumo, hint_is_close=True)
+        shift = s_sumo - s_fm
+        jump = ~np.isfinite(shift) | (np.abs(shift) > 5.0)
+        if jump.any():
+            bad = list(np.flatnonzero(jump))
+            self._handback(bad, [f"SUMO position {shift[i]:+.1f} m from the model's" for i in bad], t)
+            if not self._n:
+                return
+            keep = np.flatnonzero(~jump)
+            lanes = [lanes[i] for i in keep]
+            pos, v, shift, s_sumo = pos[keep], v[keep], shift[keep], s_sumo[keep]
+            fleet, veh = self.fleet, self.fleet.vehicle
+        mline = fleet.line
+        s_cg, d_cg = lines.project(mline, veh.x_m, veh.y_m, s_hint=fleet.s_m, hint_is_close=True)
+        s_new = s_cg + shift
+        x2, y2 = lines.point_at(mline, s_new, d_cg)
+        veh.yaw_rad = veh.yaw_rad + (lines.heading_at(mline, s_new) - lines.heading_at(mline, s_cg))
+        veh.x_m, veh.y_m = x2, y2
+        fleet.s_m = s_new
+        self.last = {"shift": shift, "v": v}
+        # 4) chain bookkeeping for the model line (continuations near the end of a line)
+        s_sumo = s_sumo - self._update_model_chains(s_new)
+        # 5) lane changes wanted by SUMO or requested
+        self._lane_change_intents(t, lanes)
+        # 6) lateral offset of the front bumper on the SUMO lane; switch the SUMO lane at the crossing
+        self._place(t, None, s_sumo)
+
+    # ------------------------------------------------------------------ chains
+    def _update_model_chains(self, s_cg) -> np.ndarray:
+        """Continue lines near their end; returns the shift of each SUMO line's origin (m)."""
+        soff = np.zeros(self._n)
+        switch_idx, switch_line, hints = [], [], []
+        for i in range(self._n):
+            ch = self._chain[i]
+            j = ch.lane_at(s_cg[i])
+            if j != self._j[i]:
+                self._j[i] = j
+                if self.net.needs_continuation(ch, j):
+                    route, ri = self._route(self.ids[i], ch.lanes[j])
+                    if route is None:
+                        continue
+                    new, off = self.net.continue_chain(ch, j, route, ri)
+                    same = self._schain[i] is ch
+                    self._chain[i] = new
+                    if same:
+                        soff[i] = off
+                        self._schain[i] = new
+                        self._sj[i] = new.pos.get(ch.lanes[self._sj[i]], 0) if ch.lanes[self._sj[i]] in new.pos else 0
+                    self._base[i] += off
+                    self._j[i] = new.lane_at(s_cg[i] - off)
+                    switch_idx.append(i)
+                    switch_line.append(new.line)
+                    hints.append(s_cg[i] - off)
+        if switch_idx:
+            idx = np.array(switch_idx)
+            self._switch_lines(idx, np.array(switch_line), np.array(hints), soff[idx] if False else
+                               np.array([s_cg[i] - h for i, h in zip(switch_idx, hints)]))
+        return soff
+
+    def _switch_lines(self, idx, new_lines, s_hint, origin_shift) -> None:
+        """Re-reference vehicles to other lines of the same geometry (no behaviour change).
+
+        ``origin_shift``: arc length on the old line of the new line's origin (m).
+        """
+        fleet = self.fleet
+        if hasattr(fleet, "_extra_s0"):  # a lane change in progress fades out along s: move its origin too
+            fleet._extra_s0[idx] = fleet._extra_s0[idx] - origin_shift
+        veh = fleet.vehicle
+        fleet.line[idx] = new_lines
+        s, d = self.lines.project(new_lines, veh.x_m[idx], veh.y_m[idx], s_hint=s_hint)
+        fleet.s_m[idx], fleet.d_m[idx] = s, d
+        fleet._assign_paths(idx)  # core has no public re-reference; see report
+
+    def _route(self, vid, lane_id):
+        """(route edges, index of lane_id's edge in it) or (None, None)."""
+        try:
+            route = self.api.vehicle.getRoute(vid)
+            ri = int(self.api.vehicle.getRouteIndex(vid))
+        except Exception:
+            return None, None
+        edge = self.net.lane(lane_id).edge
+        if lane_id.startswith(":"):
+            return route, max(ri, 0)
+        if 0 <= ri < len(route) and route[ri] == edge:
+            return route, ri
+        for k in range(max(ri, 0), len(route)):
+            if route[k] == edge:
+                return route, k
+        for k in range(len(route)):
+            if route[k] == edge:
+                return route, k
+        return None, None
+
+    # ------------------------------------------------------------------ lane changes
+    def _lane_change_intents(self, t: float, lanes) -> None:
+        V = self.api.vehicle
+        fleet = self.fleet
+        start_idx, start_chain = [], []
+        for i in range(self._n):
+            if self._changing[i]:
+                continue
+            vid = self.ids[i]
+            want = self._requests.pop(vid, 0)
+            if not want and t >= self._cooldown[i]:
+                for direction, bit in ((1, _LCA_LEFT), (-1, _LCA_RIGHT)):
+                    st = V.getLaneChangeState(vid, direction)
+                    s = st[1] if st[1] & _LCA_TRACI else st[0]
+                    if (s & bit) and (s & _LCA_REASONS) and not (s & _LCA_BLOCKED) and not (s & (_LCA_LEFT + _LCA_RIGHT - bit)):
+                        want = direction
+                        break
+                if want:
+                    if np.isnan(self._intent_since[i]):
+                        self._intent_since[i] = t
+                    if t - self._intent_since[i] < 0.3 - 1e-9:
+                        want = 0
+                else:
+                    self._intent_since[i] = np.nan
+            if not want:
+                continue
+            target = self.net.neighbour(lanes[i], want)
+            if target is None:
+                continue
+            route, ri = self._route(vid, target)
+            if route is None:
+                continue
+            ch = self.net.chain_from(target, route, ri)
+            start_idx.append(i)
+            start_chain.append(ch)
+            self._lc_dir[i] = want
+        if start_idx:
+            idx = np.array(start_idx)
+            for i, ch in zip(start_idx, start_chain):
+                old = self._chain[i]
+                self._base[i] += old.starts[old.pos.get(lanes[i], self._j[i])]
+                self._chain[i] = ch
+                self._j[i] = 0
+                self._changing[i] = True
+                self._intent_since[i] = np.nan
+                self.events.append(Event(t, self.ids[i], "lane_change", "left" if self._lc_dir[i] > 0 else "right"))
+            fleet.change_line(idx, np.array([c.line for c in start_chain]), self.lane_change_s)
+            self.counters["lane_changes"] += len(start_idx)
+
+    def _sumo_lane_change(self, i: int, lane_id: str, t: float) -> bool:
+        """SUMO put ego i on ``lane_id`` itself: follow that lane from now on (continuous)."""
+        ch = self._chain[i]
+        if lane_id in ch.pos:     # our own lane change already crossed, or a junction continuation
+            self._schain[i] = ch
+            self._sj[i] = ch.pos[lane_id]
+            return True
+        if lane_id.startswith(":"):
+            return False
+        route, ri = self._route(self.ids[i], lane_id)
+        if route is None:
+            return False
+        new = self.net.chain_from(lane_id, route, ri)
+        old_s = self._schain[i]
+        self._base[i] += old_s.starts[min(self._sj[i], len(old_s.starts) - 1)]
+        self._chain[i] = self._schain[i] = new
+        self._j[i] = self._sj[i] = 0
+        self.fleet.change_line(np.array([i]), np.array([new.line]), self.lane_change_s)
+        self._changing[i] = True
+        self.events.append(Event(t, self.ids[i], "lane_change", "by SUMO"))
+        return True
+
+    # ------------------------------------------------------------------ placement
+    def _place(self, t: float, idx=None, s_hint=None) -> None:
+        """Write the lateral offset of the front bumper of egos ``idx`` (default all) to SUMO.
+
+        ``s_hint`` is the front's arc length on its SUMO lane's line (from SUMO's lane position).
+        """
+        fleet, lines, V = self.fleet, self.lines, self.api.vehicle
+        idx = np.arange(self._n) if idx is None else np.asarray(idx, int)
+        veh = fleet.vehicle
+        fx, fy, _ = model_to_sumo(veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx], self._f2cg[idx])
+        sline = np.array([self._schain[i].line for i in idx], int)
+        s_f, d_f = lines.project(sline, fx, fy, s_hint=s_hint, hint_is_close=True)
+        for k in np.flatnonzero(self._changing[idx]):
+            i = idx[k]
+            ch = self._chain[i]
+            if self._schain[i] is not ch:
+                st, dt_ = lines.project(np.array([ch.line]), fx[k:k + 1], fy[k:k + 1],
+                                        s_hint=fleet.s_m[i:i + 1] + self._f2cg[i:i + 1])
+                if abs(dt_[0]) < abs(d_f[k]):
+                    j = ch.lane_at(st[0])
+                    lane = ch.lanes[j]
+                    p = (st[0] - ch.starts[j]) / ch.factors[j] if ch.factors[j] > 0 else 0.0
+                    p = min(max(p, 0.0), self.net.lane(lane).length)
+                    try:
+                        V.moveTo(self.ids[i], lane, float(p))
+                        self._moved.append((self.ids[i], float(dt_[0])))
+                    except Exception as exc:
+                        self._warn_once(self.ids[i], f"lane change to {lane} refused by SUMO ({exc})")
+                        continue
+                    self._schain[i] = ch
+                    self._sj[i] = j
+                    s_f[k], d_f[k] = st[0], dt_[0]
+            elif fleet.extra_offset_at(fleet.s_m[i:i + 1], np.array([i]))[0] == 0.0:
+                self._changing[i] = False
+                self._cooldown[i] = t + 2.0
+        ok = np.isfinite(d_f) & (np.abs(d_f) < 10.0)
+        if not ok.all():
+            bad = list(idx[~ok])
+            self._handback(bad, ["model lateral offset not finite or beyond 10 m"] * len(bad), t)
+            return
+        ids = self.ids
+        for i, d in zip(idx.tolist(), d_f.tolist()):
+            V.setLateralLanePosition(ids[i], d)
+        if self._moved:
+            self.last["moved"] = list(self._moved)
+            self._moved.clear()
+
+    # ------------------------------------------------------------------ membership
+    def _attach(self, ids, profs, t: float) -> None:
+        api, V, net, lines = self.api, self.api.vehicle, self.net, self.lines
+        ok_ids, ok_prof, chains, js, s_f, d_f, speeds, f2cg = [], [], [], [], [], [], [], []
+        for vid, prof in zip(ids, profs):
+            try:
+                lane = V.getLaneID(vid)
+                p = V.getLanePosition(vid)
+                sp = V.getSpeed(vid)
+                lat = V.getLateralLanePosition(vid)
+                length = V.getLength(vid)
+            except Exception as exc:
+                self._warn_once(vid, f"cannot be read ({exc}); left to SUMO")
+                continue
+            reason = None
+            if not lane or lane.startswith(":"):
+                reason = f"on junction lane {lane!r}"
+            elif sp < self.resume_speed:
+                self._handed[vid] = (prof, "slow", t - 1.0)   # quietly: taken when it is moving
+                continue
+            route, ri = (None, None) if reason else self._route(vid, lane)
+            if reason is None and route is None:
+                reason = f"lane {lane!r} is not on its route"
+            if reason:
+                self._handed_set(vid, prof, reason, t)
+                continue
+            try:
+                ch = net.chain_from(lane, route, ri)
+            except Exception as exc:
+                self._handed_set(vid, prof, f"lane sequence from {lane} cannot be built ({exc})", t)
+                continue
+            j = 0
+            ok_ids.append(vid)
+            ok_prof.append(prof)
+            chains.append(ch)
+            js.append(j)
+            s_f.append(ch.starts[j] + p * ch.factors[j])
+            d_f.append(lat)
+            speeds.append(sp)
+            vp = prof.vehicle()
+            f2cg.append(float(front_to_cg_m(length, vp.cg_to_front_m, vp.cg_to_rear_m)))
+            if self._lcmode.get(vid) is None:
+                self._lcmode[vid] = V.getLaneChangeMode(vid)
+            V.setLaneChangeMode(vid, 0)
+            V.subscribe(vid, [_VAR_LANE_ID, _VAR_LANEPOSITION, _VAR_SPEED])
+        if not ok_ids:
+            return
+        if self._t_model is None:
+            self._t_model = t
+        line_ids = np.array([c.line for c in chains])
+        s_f, d_f, f2cg = np.array(s_f), np.array(d_f), np.array(f2cg)
+        # front bumper on the lane at lateral offset, heading along the lane -> centre of gravity
+        xf, yf = lines.point_at(line_ids, s_f, d_f)
+        h = lines.heading_at(line_ids, s_f)
+        _, _, ang = model_to_sumo(0.0, 0.0, h, 0.0)
+        xc, yc, _ = sumo_to_model(xf, yf, ang, f2cg)
+        s_c, d_c = lines.project(line_ids, xc, yc, s_hint=s_f - f2cg)
+        new = Fleet(lines, ok_prof, line_ids, keys=ok_ids, seed=self.seed, dt_s=self.dt_s)
+        new.place(s_c, d_c, 0.0, np.array(speeds))
+        if self.fleet is None or self._n == 0:
+            self.fleet = new
+        else:
+            self.fleet.extend(new)
+        k = len(ok_ids)
+        self.ids += ok_ids
+        self._chain += chains
+        self._schain += list(chains)
+        self._j = np.concatenate([self._j, np.zeros(k, int)])
+        self._sj = np.concatenate([self._sj, np.zeros(k, int)])
+        self._base = np.concatenate([self._base, np.zeros(k)])
+        self._f2cg = np.concatenate([self._f2cg, f2cg])
+        self._changing = np.concatenate([self._changing, np.zeros(k, bool)])
+        self._lc_dir = np.concatenate([self._lc_dir, np.zeros(k, int)])
+        self._cooldown = np.concatenate([self._cooldown, np.full(k, t + 1.0)])
+        self._intent_since = np.concatenate([self._intent_since, np.full(k, np.nan)])
+        self._n = len(self.ids)
+        for vid in ok_ids:
+            kind = "retake" if vid in self._handed and self._handed[vid][1] != "slow" else "attach"
+            self._handed.pop(vid, None)
+            self.events.append(Event(t, vid, kind))
+        if self.recorder is not None:
+            self.recorder.attached(self, ok_ids, t)
+        n0 = self._n - k
+        self._place(t, np.arange(n0, self._n), s_f)
+
+    def _handed_set(self, vid, prof, reason, t) -> None:
+        self._handed[vid] = (prof, reason, t)
+        self._warn_once(vid, f"{reason}: handed back to SUMO's lateral model")
+        self.events.append(Event(t, vid, "handback", reason))
+
+    def _handback(self, idx, reasons, t: float) -> None:
+        idx = list(idx)
+        V = self.api.vehicle
+        if self.recorder is not None:
+            self.recorder.detached(self, [self.ids[i] for i in idx])
+        for i, why in zip(idx, reasons):
+            vid = self.ids[i]
+            if why == "arrived":
+                log.info("NLK: vehicle %s arrived", vid)
+                self.events.append(Event(t, vid, "arrived"))
+                self._lcmode.pop(vid, None)
+                continue
+            prof = self.fleet.profiles[i]
+            self._handed_set(vid, prof, why, t)
+            try:
+                V.unsubscribe(vid)
+                mode = self._lcmode.get(vid)
+                if mode is not None:
+                    V.setLaneChangeMode(vid, mode)
+            except Exception:
+                pass
+        keep = np.setdiff1d(np.arange(self._n), idx)
+        self.fleet.remove(idx)
+        self.ids = [self.ids[i] for i in keep]
+        self._chain = [self._chain[i] for i in keep]
+        self._schain = [self._schain[i] for i in keep]
+        for name in ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_cooldown", "_intent_since"):
+            setattr(self, name, getattr(self, name)[keep].copy())
+        self._n = len(self.ids)
+
+    def _retake(self, t, new_ids, new_prof) -> None:
+        V = self.api.vehicle
+        present = None
+        for vid, (prof, reason, since) in list(self._handed.items()):
+            if t - since < 1.0 or vid in new_ids:
+                continue
+            if present is None:
+                present = set(V.getIDList())
+            if vid not in present:
+                continue
+            try:
+                lane = V.getLaneID(vid)
+                if lane.startswith(":") or V.getSpeed(vid) < self.resume_speed:
+                    continue
+            except Exception:
+                continue
+            new_ids.append(vid)
+            new_prof.append(prof)
+
+    def _check_late(self, t) -> None:
+        try:
+            pending = self.api.simulation.getPendingVehicles()
+        except Exception:
+            return
+        for vid in pending:
+            if vid in self.wanted and vid not in self._warned:
+                self._warn_once(vid, f"departs late (still waiting for insertion at {t:g} s); "
+                                     "NLK takes over when it departs")
+                self.events.append(Event(t, vid, "late"))

@@ -1,0 +1,160 @@
+"""100 Hz nlk-log/1 logs of SUMO egos, streamed with :class:`~nlk.calibration.logs.LogWriter`.
+
+Columns are :data:`nlk.plugin.simulate.LOG_COLUMNS` (the offline simulator's), so SUMO and
+offline logs compare column by column. ``s_m`` is the distance along the driven lane
+sequence; ``lane_index`` is the SUMO index of the lane being kept (it changes at a lane change).
+An ego handed back to SUMO and taken back later continues in a new file ``ID.2.csv``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ...calibration.logs import LogWriter
+from ..simulate import LOG_COLUMNS
+
+_SNAP = ("t", "x", "y", "yaw", "v", "sw", "r", "beta", "line", "s", "base", "near", "far", "fd", "dstar")
+
+
+class LogRecorder:
+    """Record egos of an :class:`NLKController` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Folder for ``<vehicle id>.csv`` (+ ``.meta.json``).
+    ids : collection of str, optional
+        Vehicles to record (default: every ego).
+    meta : dict, optional
+        Extra sidecar metadata (``speed_class_mph``, ``notes``...).
+    keep : bool
+        Also keep the logs in memory (``self.logs[id]`` lists of column dicts), for tests.
+    """
+
+    def __init__(self, out_dir, ids=None, meta=None, keep: bool = False) -> None:
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.ids = None if ids is None else set(ids)
+        self.meta = dict(meta or {})
+        self.keep = keep
+        self.logs: dict = {}
+        self.files: dict = {}
+        self._writers: dict = {}
+        self._parts: dict = {}
+        self._buf: dict = {}
+        self._rec: list = []      # recorded ids currently attached
+        self._idx = None
+        self._ver = None
+
+    def _indices(self, ctrl):
+        if self._ver != (id(ctrl.ids), len(ctrl.ids), tuple(self._rec)):
+            pos = {v: i for i, v in enumerate(ctrl.ids)}
+            self._rec = [v for v in self._rec if v in pos]
+            self._idx = np.array([pos[v] for v in self._rec], int)
+            self._ver = (id(ctrl.ids), len(ctrl.ids), tuple(self._rec))
+        return self._idx
+
+    def attached(self, ctrl, ids, t) -> None:
+        for vid in ids:
+            if self.ids is not None and vid not in self.ids:
+                continue
+            k = self._parts.get(vid, 0) + 1
+            self._parts[vid] = k
+            name = f"{vid}.csv" if k == 1 else f"{vid}.{k}.csv"
+            i = ctrl.ids.index(vid)
+            prof = ctrl.fleet.profiles[i]
+            vp = ctrl.fleet.vehicle_params[i]
+            meta = {"format": "nlk-log/1", "driver": f"NLK profile {prof.name} in SUMO (vehicle {vid})",
+                    "source": "synthetic",
+                    "vehicle": {"steering_ratio": vp.steering_ratio, "mass_kg": vp.mass_kg,
+                                "yaw_inertia_kgm2": vp.yaw_inertia_kgm2, "cg_to_front_m": vp.cg_to_front_m,
+                                "cg_to_rear_m": vp.cg_to_rear_m,
+                                "cornering_stiffness_front_npr": vp.cornering_stiffness_front_npr,
+                                "cornering_stiffness_rear_npr": vp.cornering_stiffness_rear_npr},
+                    **self.meta}
+            self._writers[vid] = LogWriter(self.out / name, LOG_COLUMNS, meta=meta)
+            self.files.setdefault(vid, []).append(self.out / name)
+            self._buf[vid] = []
+            self._rec.append(vid)
+            self._ver = None
+        self.collect(ctrl, t, only=ids)
+
+    def collect(self, ctrl, t, only=None) -> None:
+        idx = self._indices(ctrl)
+        if not len(idx):
+            return
+        f = ctrl.fleet
+        veh, a = f.vehicle, f.angles
+        snap = np.empty((len(_SNAP), len(idx)))
+        snap[0] = t
+        snap[1], snap[2], snap[3] = veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx]
+        snap[4], snap[5] = f._speed[idx], f.steering_wheel_deg[idx]
+        snap[6], snap[7] = veh.yaw_rate_radps[idx], veh.beta_rad[idx]
+        snap[8], snap[9], snap[10] = f.line[idx], f.s_m[idx], ctrl._base[idx]
+        snap[11], snap[12], snap[13] = a.near_rad[idx], a.far_rad[idx], a.far_distance_m[idx]
+        snap[14] = f.desired_offset_m[idx]
+        for k, vid in enumerate(self._rec):
+            if only is not None and vid not in only:
+                continue
+            self._buf[vid].append(snap[:, k])
+        self._pending = getattr(self, "_pending", 0) + 1
+        if self._pending >= 200:
+            self.flush(ctrl)
+
+    def flush(self, ctrl, ids=None) -> None:
+        self._pending = 0
+        for vid in list(self._buf) if ids is None else ids:
+            rows = self._buf.get(vid)
+            if not rows:
+                continue
+            self._buf[vid] = []
+            b = np.array(rows).T
+            block = self._block(ctrl, dict(zip(_SNAP, b)))
+            self._writers[vid].append(block)
+            if self.keep:
+                self.logs.setdefault(vid, []).append(block)
+
+    def _block(self, ctrl, b) -> dict:
+        lines = ctrl.lines
+        line = b["line"].astype(int)
+        s, d = lines.project(line, b["x"], b["y"], s_hint=b["s"], window_m=12.0)
+        xr, yr = lines.point_at(line, s)
+        h = lines.heading_at(line, s)
+        rel = (b["yaw"] - h + np.pi) % (2 * np.pi) - np.pi
+        lane_index = np.zeros(len(s), int)
+        for lid in np.unique(line):
+            ch = ctrl.net.by_line.get(int(lid))
+            m = line == lid
+            if ch is not None:
+                j = np.clip(np.searchsorted(ch.starts, s[m], side="right") - 1, 0, len(ch.lanes) - 1)
+                lane_index[m] = np.array([ctrl.net.lane(ch.lanes[k]).index for k in j])
+        return {"time_s": np.round(b["t"], 9), "x_m": b["x"], "y_m": b["y"], "x_ref_m": xr, "y_ref_m": yr,
+                "yaw_rad": b["yaw"], "speed_mps": b["v"], "steering_wheel_deg": b["sw"],
+                "yaw_rate_radps": b["r"], "relative_yaw_rad": rel, "lane_width_m": lines.width_at(line, s),
+                "lane_index": lane_index, "s_m": b["base"] + s, "lateral_offset_m": d,
+                "desired_offset_m": b["dstar"], "near_angle_rad": b["near"], "far_angle_rad": b["far"],
+                "far_distance_m": b["fd"], "sideslip_rad": b["beta"]}
+
+    def detached(self, ctrl, ids) -> None:
+        for vid in ids:
+            if vid in self._writers:
+                self.flush(ctrl, [vid])
+                self._writers.pop(vid).close()
+                self._buf.pop(vid, None)
+                if vid in self._rec:
+                    self._rec.remove(vid)
+                self._ver = None
+
+    def close(self, ctrl=None) -> None:
+        for vid in list(self._writers):
+            if ctrl is not None:
+                self.flush(ctrl, [vid])
+            self._writers.pop(vid).close()
+
+    def frames(self):
+        """Kept logs as DataFrames, by vehicle id (``keep=True``)."""
+        import pandas as pd
+        return {vid: pd.concat([pd.DataFrame(b) for b in blocks], ignore_index=True)
+                for vid, blocks in self.logs.items()}

@@ -1,0 +1,153 @@
+"""Per-ego, per-curve summary of SUMO run logs, and the run's figures."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...calibration.metrics import curve_metrics
+from ...calibration.reversals import LARGE, SMALL, reversal_rate
+
+SUMMARY_COLUMNS = ("ego", "profile", "curve", "direction", "radius_m", "mean_inside_offset_m", "apex_approach_m",
+                   "sdlp_m", "steering_mean_deg", "steering_std_deg", "reversals_3deg_per_min",
+                   "reversals_0p1deg_per_min", "peak_lateral_accel_mps2", "min_tlc_s", "lane_departures")
+
+
+def _tlc(d, rel_yaw, beta, v, lane_w, veh_w):
+    vy = v * np.sin(rel_yaw + beta)
+    room = 0.5 * lane_w - 0.5 * veh_w
+    dist = np.where(vy > 0, room - d, room + d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(np.abs(vy) > 1e-3, dist / np.abs(vy), np.inf)
+    return float(np.nanmin(np.maximum(t, 0.0))) if t.size else float("nan")
+
+
+def _departures(d, lane_w, veh_w, lane_index):
+    out = np.abs(d) + 0.5 * veh_w > 0.5 * lane_w
+    out &= np.concatenate([[True], np.diff(lane_index) == 0])  # the kept lane jumps at a lane change
+    return int(np.count_nonzero(np.diff(out.astype(int)) == 1) + int(out[:1].sum()))
+
+
+def _row(df, mask, veh_w=1.8):
+    d = df["lateral_offset_m"].values[mask]
+    sw = df["steering_wheel_deg"].values[mask]
+    v = df["speed_mps"].values[mask]
+    r = df["yaw_rate_radps"].values[mask]
+    fs = 1.0 / np.median(np.diff(df["time_s"].values)) if len(df) > 1 else 100.0
+    return {
+        "sdlp_m": float(np.std(d, ddof=1)) if d.size > 1 else float("nan"),
+        "reversals_3deg_per_min": reversal_rate(sw, fs, *LARGE),
+        "reversals_0p1deg_per_min": reversal_rate(sw, fs, *SMALL),
+        "peak_lateral_accel_mps2": float(np.max(np.abs(v * r))) if v.size else float("nan"),
+        "min_tlc_s": _tlc(d, df["relative_yaw_rad"].values[mask], df["sideslip_rad"].values[mask], v,
+                          df["lane_width_m"].values[mask], veh_w),
+        "lane_departures": _departures(d, df["lane_width_m"].values[mask], veh_w, df["lane_index"].values[mask]),
+    }
+
+
+def summarize(frames: dict, profiles: dict, curves=None, ref_line=None) -> list[dict]:
+    """Rows per ego and curve (plus one ``all`` row per ego over the whole drive).
+
+    ``curves``: sections with ``kind``, ``start_m``, ``end_m``, ``direction``, ``radius_m`` along
+    the logs' ``s_m``; ``ref_line``: the lane centre ReferenceLine the curves are measured on.
+    """
+    rows = []
+    for vid, df in frames.items():
+        s = df["s_m"].values
+        base = {"ego": vid, "profile": profiles.get(vid, "")}
+        for c in curves or ():
+            if c.kind != "curve":
+                continue
+            m = (s >= c.start_m) & (s <= c.start_m + c.length_m)
+            if m.sum() < 100:
+                continue
+            sign = 1.0 if c.direction == "left" else -1.0
+            mid = c.start_m + 0.5 * c.length_m
+            w = float(ref_line.width_at(mid))
+            ax, ay = ref_line.point_at(mid, sign * 0.5 * w)
+            cm = curve_metrics(s, df["lateral_offset_m"].values, df["steering_wheel_deg"].values,
+                               df["x_m"].values, df["y_m"].values,
+                               {"start_m": c.start_m, "end_m": c.start_m + c.length_m, "sign": sign},
+                               (float(ax), float(ay)))
+            row = dict(base, curve=int(c.index), direction=c.direction, radius_m=c.radius_m,
+                       mean_inside_offset_m=cm["mean_inside_offset_m"], apex_approach_m=cm["apex_approach_m"],
+                       steering_mean_deg=float(np.mean(df["steering_wheel_deg"].values[m])),
+                       steering_std_deg=float(np.std(df["steering_wheel_deg"].values[m], ddof=1)))
+            row.update(_row(df, m))
+            rows.append(row)
+        m = np.ones(len(df), bool)
+        row = dict(base, curve="all", direction="", radius_m=float("nan"), mean_inside_offset_m=float("nan"),
+                   apex_approach_m=float("nan"), steering_mean_deg=float(np.mean(df["steering_wheel_deg"])),
+                   steering_std_deg=float(np.std(df["steering_wheel_deg"], ddof=1)))
+        row.update(_row(df, m))
+        rows.append(row)
+    return [{k: r.get(k) for k in SUMMARY_COLUMNS} for r in rows]
+
+
+def figures(frames: dict, out_dir, curves=None, ref_line=None) -> list:
+    """Write track.png, offset.png, curve.png, angles.png; returns the paths."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from pathlib import Path
+
+    out = Path(out_dir)
+    paths = []
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for vid, df in frames.items():
+        ax.plot(df["x_m"], df["y_m"], lw=0.8, label=vid)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title("Track of the egos")
+    ax.legend()
+    paths.append(out / "track.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for vid, df in frames.items():
+        ax.plot(df["s_m"], df["lateral_offset_m"], lw=0.7, label=vid)
+    for c in curves or ():
+        if c.kind == "curve":
+            ax.axvspan(c.start_m, c.start_m + c.length_m, color="0.9", zorder=0)
+    ax.set_xlabel("distance along the road (m)")
+    ax.set_ylabel("lateral offset (m, + left)")
+    ax.legend()
+    paths.append(out / "offset.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    cs = [c for c in (curves or ()) if c.kind == "curve"]
+    if cs:
+        c = cs[0]
+        fig, ax = plt.subplots(figsize=(10, 4))
+        sign = 1.0 if c.direction == "left" else -1.0
+        for vid, df in frames.items():
+            m = (df["s_m"] > c.start_m - 150) & (df["s_m"] < c.start_m + c.length_m + 150)
+            ax.plot(df["s_m"][m], df["lateral_offset_m"][m], lw=1, label=vid)
+        w = 4.0 if ref_line is None else float(ref_line.width_at(c.start_m))
+        ax.axhline(0.5 * w, color="k", lw=1)
+        ax.axhline(-0.5 * w, color="k", lw=1)
+        ax.axhline(0.0, color="k", lw=0.5, ls="--")
+        ax.plot([c.start_m + 0.5 * c.length_m], [sign * 0.5 * w], "r*", ms=14, label="apex")
+        ax.axvspan(c.start_m, c.start_m + c.length_m, color="0.92", zorder=0)
+        ax.set_title(f"Curve {c.index} ({c.direction}, R {c.radius_m:g} m): paths in the lane")
+        ax.set_xlabel("distance along the road (m)")
+        ax.set_ylabel("lateral offset (m, + left)")
+        ax.legend()
+        paths.append(out / "curve.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+
+    fig, axs = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    for vid, df in frames.items():
+        axs[0].plot(df["time_s"], np.rad2deg(df["near_angle_rad"]), lw=0.6, label=vid)
+        axs[1].plot(df["time_s"], np.rad2deg(df["far_angle_rad"]), lw=0.6, label=vid)
+    axs[0].set_ylabel("near angle (deg)")
+    axs[1].set_ylabel("far angle (deg)")
+    axs[1].set_xlabel("time (s)")
+    axs[0].legend()
+    paths.append(out / "angles.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
