@@ -437,7 +437,7 @@ class DriverArray:
         self.integral = self.delta_f.copy() if integral is None else np.broadcast_to(
             np.asarray(integral, float), (self.n,)).copy()
 
-    def step(self, e_near: np.ndarray, e_far: np.ndarray, feedforward: np.ndarray) -> np.ndarray:
+    def step(self, e_near: np.ndarray, e_far: np.ndarray, feedforward: np.ndarray, hold=None) -> np.ndarray:
         """One step: push the current inputs, act on the delayed ones.
 
         Parameters
@@ -446,6 +446,8 @@ class DriverArray:
             Near and far angle errors (rad).
         feedforward : ndarray, shape (N,)
             Anticipatory front wheel angle (rad).
+        hold : ndarray of bool, shape (N,), optional
+            Drivers not attending: their steering wheel and integral stay as they are.
 
         Returns
         -------
@@ -473,11 +475,16 @@ class DriverArray:
         # anti-windup: do not integrate further into a saturated steering angle
         sat = (np.abs(self.delta_f) >= self.max_delta) & (np.sign(di) == np.sign(self.delta_f))
         lim = self.integral_limit
+        integral_before = self.integral
         self.integral = np.minimum(np.maximum(self.integral + np.where(sat, 0.0, di), -lim), lim)
         u = P["near_gain_p"] * en + P["far_gain_p"] * ef + self.integral + ff + self.noise
         rate = self.max_rate
         step = np.minimum(np.maximum(self.lag_alpha * (u - self.delta_f), -rate), rate)
-        self.delta_f = np.minimum(np.maximum(self.delta_f + step, -self.max_delta), self.max_delta)
+        new = np.minimum(np.maximum(self.delta_f + step, -self.max_delta), self.max_delta)
+        if hold is not None and hold.any():
+            new = np.where(hold, self.delta_f, new)
+            self.integral = np.where(hold, integral_before, self.integral)
+        self.delta_f = new
         return self.delta_f
 
     @property

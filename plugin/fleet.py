@@ -87,6 +87,11 @@ class Fleet:
         self.e_near = np.zeros(n)
         self.e_far = np.zeros(n)
         self.feedforward = np.zeros(n)
+        #: hooks for richer driver models (e.g. calibration's reference human), set between
+        #: steps: drivers not attending hold their steering; additive errors (rad) on the
+        #: perceived near and far angles
+        self.inattentive = np.zeros(n, bool)
+        self.perception_noise_rad = np.zeros((n, 2))
         self.desired_offset_m = np.zeros(n)
         self._extra_from = np.zeros(n)
         self._extra_s0 = np.zeros(n)
@@ -184,6 +189,17 @@ class Fleet:
         self._extra_len[idx] = np.maximum(float(duration_s) * self._speed[idx], 1.0)
         self._perceive(idx, self._speed[idx])
 
+    def switch_line(self, idx, new_line_ids) -> None:
+        """Re-reference vehicles to other lines of the SAME lane (e.g. a line extended
+        further ahead): position, offset and behaviour are kept, only s is re-measured."""
+        idx = np.atleast_1d(np.asarray(idx, int))
+        s_old = self.s_m[idx].copy()
+        self.line[idx] = np.asarray(new_line_ids, int)
+        s, d = self.lines.project(self.line[idx], self.vehicle.x_m[idx], self.vehicle.y_m[idx])
+        self.s_m[idx], self.d_m[idx] = s, d
+        self._extra_s0[idx] += s - s_old
+        self._assign_paths(idx)
+
     def extra_offset_at(self, s_m, idx=None) -> np.ndarray:
         """The remaining lane-change offset (m) of vehicles ``idx`` at arc lengths ``s_m``."""
         idx = slice(None) if idx is None else idx
@@ -192,7 +208,8 @@ class Fleet:
 
     # ------------------------------------------------------------------ membership
     _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "perception_every",
-               "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m", "_ff_gain", "_ff_time",
+               "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m", "_ff_gain", "_ff_time", "inattentive",
+               "perception_noise_rad",
                "_steer_gain", "_extra_from", "_extra_s0",
                "_extra_len", "_speed")
     _LISTS = ("profiles", "keys", "vehicle_params")
@@ -278,8 +295,9 @@ class Fleet:
         sg = self._steer_gain if full else self._steer_gain[idx]
         gain = self._ff_gain if full else self._ff_gain[idx]
         self.feedforward[idx] = gain * (sg[:, 0] + sg[:, 1] * v * v) * kp
-        self.e_near[idx] = a.near_rad - near_p
-        self.e_far[idx] = a.far_rad - (1.0 - antic) * far_p
+        pn = self.perception_noise_rad if full else self.perception_noise_rad[idx]
+        self.e_near[idx] = a.near_rad + pn[:, 0] - near_p
+        self.e_far[idx] = a.far_rad + pn[:, 1] - (1.0 - antic) * far_p
         if len(idx) == self.n:
             self.angles = a
         elif self.angles is not None:
@@ -303,7 +321,8 @@ class Fleet:
             elif due.any():
                 idx = np.flatnonzero(due)
                 self._perceive(idx, v[idx])
-        delta = self.driver.step(self.e_near, self.e_far, self.feedforward)
+        delta = self.driver.step(self.e_near, self.e_far, self.feedforward,
+                                 self.inattentive if self.inattentive.any() else None)
         self.vehicle.step(delta, v)
         self.s_m = self.s_m + v * self.dt_s
         self.step_count += 1

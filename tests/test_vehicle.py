@@ -131,3 +131,23 @@ def test_low_speed_kinematic_fallback_is_finite():
 def test_params_validation_message():
     with pytest.raises(ValueError, match=r"VehicleParams.mass_kg = -5.0 is out of range"):
         VehicleParams(mass_kg=-5.0)
+
+
+def test_closed_form_zoh_equals_expm_zoh():
+    """The closed-form 2x2 ZOH used for stepping equals the expm-based one."""
+    from nlk.plugin.vehicle import discretize_zoh_2x2
+
+    speeds = np.concatenate([np.linspace(0.5, 60.0, 400), [3.0, 3.0000001]])
+    for params in (P, VehicleParams(cornering_stiffness_rear_npr=40000.0),  # oversteer
+                   VehicleParams(mass_kg=30000.0, yaw_inertia_kgm2=3e5)):
+        A, B = lateral_matrices(params, speeds)
+        for dt in (0.01, 0.1):
+            Ad1, Bd1 = discretize_zoh(A, B, dt)
+            Ad2, Bd2 = discretize_zoh_2x2(A, B, dt)
+            assert_allclose(Ad2, Ad1, rtol=1e-11, atol=1e-13)
+            assert_allclose(Bd2, Bd1, rtol=1e-11, atol=1e-13)
+    # repeated eigenvalues (q = 0) exactly
+    A = np.array([[[-2.0, 1.0], [0.0, -2.0]]])
+    B = np.array([[0.3, 1.0]])
+    assert_allclose(discretize_zoh_2x2(A, B, 0.1)[0], discretize_zoh(A, B, 0.1)[0], rtol=1e-12)
+    assert_allclose(discretize_zoh_2x2(A, B, 0.1)[1], discretize_zoh(A, B, 0.1)[1], rtol=1e-10)
