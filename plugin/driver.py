@@ -56,7 +56,8 @@ class DriverParams:
         Far preview time (s): the vanishing point (the far point on straights) lies
         ``far_preview_s * v`` ahead.
     near_gain_p : float
-        Kpn, proportional gain on the near-angle error (rad front wheel per rad).
+        Kpn, proportional gain on the near-angle error, front wheel angle per angle error
+        (rad/rad).
     near_gain_i : float
         Kin, integral gain on the near-angle error (1/s).
     far_gain_p : float
@@ -106,15 +107,15 @@ class DriverParams:
     far_gain_i: float = param(0.0, "1/s", 0.0, 10.0)
     far_anticipation: float = param(0.0, "-", 0.0, 2.0)
     feedforward_gain: float = param(1.0, "-", 0.0, 2.0)
-    feedforward_time_s: float = param(0.8, "s", 0.0, 5.0)
+    feedforward_time_s: float = param(0.4, "s", 0.0, 5.0)
     integral_limit_deg: float = param(20.0, "deg", 0.1, 45.0)
     integral_error_clamp_deg: float = param(4.0, "deg", 0.1, 90.0)
     reaction_delay_s: float = param(0.15, "s", 0.0, 1.0)
     neuromuscular_lag_s: float = param(0.10, "s", 0.0, 1.0)
-    noise_std_deg: float = param(0.5, "deg", 0.0, 30.0)
-    noise_time_s: float = param(0.5, "s", 0.01, 20.0)
-    wander_std_m: float = param(0.1, "m", 0.0, 1.0)
-    wander_time_s: float = param(6.0, "s", 0.1, 120.0)
+    noise_std_deg: float = param(0.4, "deg", 0.0, 30.0)
+    noise_time_s: float = param(0.3, "s", 0.01, 20.0)
+    wander_std_m: float = param(0.07, "m", 0.0, 1.0)
+    wander_time_s: float = param(4.0, "s", 0.1, 120.0)
     perception_hz: float = param(20.0, "Hz", 1.0, 100.0)
 
     def __post_init__(self) -> None:
@@ -134,7 +135,7 @@ class PathParams:
     ``approach_m`` before the curve, ``-swing_m`` at a quarter of that before it, ``cut_m``
     from 25 % to 50 % of the curve (the apex), ``exit_m`` at 90 % and 0 at
     ``exit_length_m`` after it (quintic steps between key points, so the path's curvature
-is continuous). Cut, swing and exit scale with
+    is continuous). Cut, swing and exit scale with
     ``min(1, sqrt(reference_radius_m * |kappa|))`` (tighter curves are cut more, as
     preferred lateral acceleration grows with the square root of curvature). The offset
     is clipped so the body keeps ``edge_margin_m`` from the lane edges, or crosses a lane
@@ -160,19 +161,19 @@ is continuous). Cut, swing and exit scale with
         How far the body may cross a lane line into an adjacent lane in the same direction
         (m); never beyond a road edge.
     lead_s : float
-        Path preview (s): the driver aims for the preferred offset ``lead_s * v`` ahead,
-        which makes up for the lag of the closed loop.
+        Path preview (s): the driver aims for the preferred offset ``lead_s * v`` ahead.
+        The anticipatory steering already makes up for the loop's lag, so 0 by default.
     """
 
-    cut_m: float = param(0.3, "m", -2.0, 3.0)
+    cut_m: float = param(0.8, "m", -2.0, 3.0)
     swing_m: float = param(0.0, "m", -2.0, 3.0)
-    exit_m: float = param(0.15, "m", -3.0, 3.0)
-    approach_m: float = param(150.0, "m", 10.0, 1000.0)
-    exit_length_m: float = param(150.0, "m", 10.0, 1000.0)
+    exit_m: float = param(0.4, "m", -3.0, 3.0)
+    approach_m: float = param(100.0, "m", 10.0, 1000.0)
+    exit_length_m: float = param(80.0, "m", 10.0, 1000.0)
     reference_radius_m: float = param(600.0, "m", 10.0, 1e5)
-    edge_margin_m: float = param(0.1, "m", -1.0, 2.0)
-    lane_line_crossing_m: float = param(0.0, "m", 0.0, 2.0)
-    lead_s: float = param(1.5, "s", 0.0, 10.0)
+    edge_margin_m: float = param(0.3, "m", -1.0, 2.0)
+    lane_line_crossing_m: float = param(0.2, "m", 0.0, 2.0)
+    lead_s: float = param(0.0, "s", 0.0, 10.0)
 
     def __post_init__(self) -> None:
         check_ranges(self)

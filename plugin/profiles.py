@@ -15,7 +15,9 @@ A profile file::
 
 Every key of ``driver``, ``path`` and ``vehicle`` is optional (missing ones take the
 documented defaults); an unknown key, a value of the wrong type or out of its range is an
-error naming the file and the key. The built-in profiles ``balanced``, ``cautious`` and
+error naming the file and the key. Loading also checks the linearised closed loop of
+driver and vehicle for stability from 10 to 45 m/s and refuses an unstable profile,
+naming the speed at which it fails. The built-in profiles ``balanced``, ``cautious`` and
 ``aggressive`` ship with the package.
 """
 
@@ -117,9 +119,14 @@ def profile_from_dict(data: Any, where: str) -> Profile:
     if not isinstance(calib, dict):
         raise ProfileError(f"{where}: key 'calibration' must be a JSON object")
     name = data.get("name") or Path(where).stem
-    return Profile(name=name, label=label, driver=driver, path=path,
-                   vehicle_overrides=MappingProxyType(overrides),
-                   description=data.get("description", ""), calibration=MappingProxyType(calib))
+    profile = Profile(name=name, label=label, driver=driver, path=path,
+                      vehicle_overrides=MappingProxyType(overrides),
+                      description=data.get("description", ""), calibration=MappingProxyType(calib))
+    # a profile that cannot hold a lane is refused before any run
+    from .stability import check_stability
+
+    check_stability(profile.driver, profile.vehicle(), where=where)
+    return profile
 
 
 def load_profile(spec: str | os.PathLike | Profile) -> Profile:

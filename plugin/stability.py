@@ -10,11 +10,13 @@ which speed before any simulation runs.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .driver import DriverParams
 from .errors import ProfileError
-from .vehicle import VehicleParams, road_frame_ss
+from .vehicle import VehicleParams, lateral_matrices, road_frame_ss
 
 
 def closed_loop(driver: DriverParams, vehicle: VehicleParams, speed_mps: float, pade_order: int = 3):
@@ -44,13 +46,97 @@ def closed_loop(driver: DriverParams, vehicle: VehicleParams, speed_mps: float, 
     return sys
 
 
-def closed_loop_poles(driver: DriverParams, vehicle: VehicleParams, speed_mps: float) -> np.ndarray:
-    """Poles of the linearised closed loop at a speed (1/s, complex)."""
-    return np.asarray(closed_loop(driver, vehicle, speed_mps).poles())
+def closed_loop_poles(driver: DriverParams, vehicle: VehicleParams, speed_mps: float,
+                      pade_order: int = 3) -> np.ndarray:
+    """Poles of the linearised closed loop at a speed (1/s, complex).
+
+    Builds the closed-loop state matrix directly (plant, Pade delay, shared PI integral,
+    neuromuscular lag) with numpy; :func:`closed_loop` builds the same loop with
+    python-control's interconnect, and a test checks that both give the same poles.
+    """
+    v = float(speed_mps)
+    Ap, Bp, Cp = _road_frame_matrices(vehicle, v, driver.near_distance_m, driver.far_preview_s * v)
+    delay = driver.reaction_delay_s + 0.5 / driver.perception_hz
+    if delay > 0:
+        Ad1, Bd1, Cd1, Dd1 = pade_ss(delay, pade_order)
+    else:
+        Ad1, Bd1, Cd1, Dd1 = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.ones((1, 1))
+    k = Ad1.shape[0]
+    Ad = np.kron(np.eye(2), Ad1)
+    Bd = np.kron(np.eye(2), Bd1)
+    Cd = np.kron(np.eye(2), Cd1)
+    Dd = np.kron(np.eye(2), Dd1)
+    Kp = np.array([driver.near_gain_p, driver.far_gain_p])
+    Ki = np.array([driver.near_gain_i, driver.far_gain_i])
+    TN = driver.neuromuscular_lag_s
+    n = 4 + 2 * k + 2
+    A = np.zeros((n, n))
+    ip, idl, ii, il = slice(0, 4), slice(4, 4 + 2 * k), 4 + 2 * k, 5 + 2 * k
+    # u_d = Cd x_d + Dd Cp x_p (delayed angles)
+    A[ip, ip] = Ap
+    A[ip, il] = Bp
+    A[idl, ip] = Bd @ Cp
+    A[idl, idl] = Ad
+    A[ii, idl] = Ki @ Cd
+    A[ii, ip] = Ki @ Dd @ Cp
+    if TN > 0:
+        A[il, idl] = (Kp @ Cd) / TN
+        A[il, ip] = (Kp @ Dd @ Cp) / TN
+        A[il, ii] = 1.0 / TN
+        A[il, il] = -1.0 / TN
+        return np.linalg.eigvals(A)
+    # no lag: delta = Kp u_d + I algebraically; substitute into the plant
+    A2 = np.delete(np.delete(A, il, 0), il, 1)
+    A2[ip, idl] += np.outer(Bp, Kp @ Cd)
+    A2[ip, ip] += np.outer(Bp, Kp @ Dd @ Cp)
+    A2[ip, ii] += Bp
+    return np.linalg.eigvals(A2)
+
+
+def _road_frame_matrices(vehicle: VehicleParams, v: float, Dn: float, Df: float):
+    """A, B (delta column) and C (near, far rows) of eq. 23 with linear angles, no SUMO, no
+    python-control (the same numbers as :func:`nlk.plugin.vehicle.road_frame_ss`)."""
+    A2, B2 = lateral_matrices(vehicle, v)
+    A = np.zeros((4, 4))
+    A[:2, :2] = A2[0]
+    A[2, 1] = 1.0
+    A[3, 0] = v
+    A[3, 2] = v
+    B = np.zeros(4)
+    B[:2] = B2[0]
+    C = np.array([[0.0, 0.0, -1.0, -1.0 / Dn], [0.0, 0.0, -1.0, -1.0 / Df]])
+    return A, B, C
+
+
+def pade_ss(delay_s: float, order: int = 3):
+    """State-space (A, B, C, D) of the Pade approximation of a delay (same as
+    ``control.pade`` followed by a state-space realisation; tested against it)."""
+    from math import factorial
+
+    n = int(order)
+    c = [factorial(2 * n - k) * factorial(n) / (factorial(2 * n) * factorial(k) * factorial(n - k))
+         for k in range(n + 1)]
+    num = np.array([(-1) ** k * c[k] * delay_s ** k for k in range(n + 1)])[::-1]
+    den = np.array([c[k] * delay_s ** k for k in range(n + 1)])[::-1]
+    num, den = num / den[0], den / den[0]
+    # controllable canonical form of num/den (equal degrees: D = num[0])
+    D = np.array([[num[0]]])
+    rem = num[1:] - num[0] * den[1:]
+    A = np.zeros((n, n))
+    A[0, :] = -den[1:]
+    A[1:, :-1] = np.eye(n - 1)
+    B = np.zeros((n, 1))
+    B[0, 0] = 1.0
+    C = rem.reshape(1, n)
+    return A, B, C, D
+
+
+#: Speeds at which a profile's loop must be stable (m/s), as the issue asks: 10 to 45.
+CHECK_SPEEDS_MPS = tuple(np.arange(10.0, 45.01, 2.5))
 
 
 def check_stability(driver: DriverParams, vehicle: VehicleParams | None = None,
-                    speeds_mps=np.arange(10.0, 45.1, 2.5), where: str = "profile") -> float:
+                    speeds_mps=CHECK_SPEEDS_MPS, where: str = "profile") -> float:
     """Refuse a driver that cannot hold the lane: returns the worst real part of the poles.
 
     Raises
@@ -59,12 +145,20 @@ def check_stability(driver: DriverParams, vehicle: VehicleParams | None = None,
         Naming the lowest speed (m/s) at which the closed loop is unstable.
     """
     vehicle = VehicleParams() if vehicle is None else vehicle
-    worst = -np.inf
-    for v in speeds_mps:
-        re = float(np.max(closed_loop_poles(driver, vehicle, v).real))
-        worst = max(worst, re)
-        if re >= 0.0:
-            raise ProfileError(
-                f"{where}: the driver-vehicle loop is unstable at {v:.1f} m/s (pole real part {re:+.3f} 1/s); "
-                "lower the gains or the delay")
+    worst, speed = _worst_pole(driver, vehicle, tuple(float(v) for v in speeds_mps))
+    if speed is not None:
+        raise ProfileError(
+            f"{where}: the driver-vehicle loop is unstable at {speed:.1f} m/s (pole real part {worst:+.3f} 1/s); "
+            "lower the gains or the delay")
     return worst
+
+
+@functools.lru_cache(maxsize=256)
+def _worst_pole(driver: DriverParams, vehicle: VehicleParams, speeds: tuple):
+    worst = -np.inf
+    for v in speeds:
+        re = float(np.max(closed_loop_poles(driver, vehicle, v).real))
+        if re >= 0.0:
+            return re, v
+        worst = max(worst, re)
+    return worst, None

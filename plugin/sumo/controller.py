@@ -144,6 +144,7 @@ class NLKController(_Base):
         self._lc_dir = np.zeros(0, int)
         self._cooldown = np.zeros(0)
         self._intent_since = np.full(0, np.nan)
+        self.speed_mps = np.zeros(0)   # SUMO speed of each ego over the current step (m/s)
         self._requests: dict = {}
         self._moved: list = []
         self.last = {}
@@ -298,6 +299,7 @@ class NLKController(_Base):
             pos, v = pos[keep], v[keep]
             fleet = self.fleet
         # 1) 100 Hz sub-steps from the model's time to SUMO's time
+        self.speed_mps = v.copy()
         nsub = int(round((t - self._t_model) / self.dt_s)) if self._t_model is not None else 0
         rec = self.recorder
         t0 = self._t_model
@@ -366,7 +368,7 @@ class NLKController(_Base):
     def _update_model_chains(self, s_cg) -> np.ndarray:
         """Continue lines near their end; returns the shift of each SUMO line's origin (m)."""
         soff = np.zeros(self._n)
-        switch_idx, switch_line, hints = [], [], []
+        switch_idx, switch_line = [], []
         for i in range(self._n):
             ch = self._chain[i]
             j = ch.lane_at(s_cg[i])
@@ -377,36 +379,21 @@ class NLKController(_Base):
                     if route is None:
                         continue
                     new, off = self.net.continue_chain(ch, j, route, ri)
-                    same = self._schain[i] is ch
                     self._chain[i] = new
-                    if same:
+                    if self._schain[i] is ch:
                         soff[i] = off
                         self._schain[i] = new
-                        self._sj[i] = new.pos.get(ch.lanes[self._sj[i]], 0) if ch.lanes[self._sj[i]] in new.pos else 0
+                        old_lane = ch.lanes[self._sj[i]]
+                        self._sj[i] = new.pos.get(old_lane, 0)
                     self._base[i] += off
                     self._j[i] = new.lane_at(s_cg[i] - off)
                     switch_idx.append(i)
                     switch_line.append(new.line)
-                    hints.append(s_cg[i] - off)
         if switch_idx:
-            idx = np.array(switch_idx)
-            self._switch_lines(idx, np.array(switch_line), np.array(hints), soff[idx] if False else
-                               np.array([s_cg[i] - h for i, h in zip(switch_idx, hints)]))
+            # same lane, a line reaching further ahead: position, offset and any lane-change
+            # ramp are kept by the core
+            self.fleet.switch_line(np.array(switch_idx), np.array(switch_line))
         return soff
-
-    def _switch_lines(self, idx, new_lines, s_hint, origin_shift) -> None:
-        """Re-reference vehicles to other lines of the same geometry (no behaviour change).
-
-        ``origin_shift``: arc length on the old line of the new line's origin (m).
-        """
-        fleet = self.fleet
-        if hasattr(fleet, "_extra_s0"):  # a lane change in progress fades out along s: move its origin too
-            fleet._extra_s0[idx] = fleet._extra_s0[idx] - origin_shift
-        veh = fleet.vehicle
-        fleet.line[idx] = new_lines
-        s, d = self.lines.project(new_lines, veh.x_m[idx], veh.y_m[idx], s_hint=s_hint)
-        fleet.s_m[idx], fleet.d_m[idx] = s, d
-        fleet._assign_paths(idx)  # core has no public re-reference; see report
 
     def _route(self, vid, lane_id):
         """(route edges, index of lane_id's edge in it) or (None, None)."""
@@ -621,6 +608,7 @@ class NLKController(_Base):
         self._lc_dir = np.concatenate([self._lc_dir, np.zeros(k, int)])
         self._cooldown = np.concatenate([self._cooldown, np.full(k, t + 1.0)])
         self._intent_since = np.concatenate([self._intent_since, np.full(k, np.nan)])
+        self.speed_mps = np.concatenate([self.speed_mps, np.array(speeds, float)])
         self._n = len(self.ids)
         for vid in ok_ids:
             kind = "retake" if vid in self._handed and self._handed[vid][1] != "slow" else "attach"
@@ -662,7 +650,7 @@ class NLKController(_Base):
         self.ids = [self.ids[i] for i in keep]
         self._chain = [self._chain[i] for i in keep]
         self._schain = [self._schain[i] for i in keep]
-        for name in ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_cooldown", "_intent_since"):
+        for name in ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_cooldown", "_intent_since", "speed_mps"):
             setattr(self, name, getattr(self, name)[keep].copy())
         self._n = len(self.ids)
 

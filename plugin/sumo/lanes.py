@@ -96,6 +96,34 @@ class LaneNetwork:
             return f"{ln.edge}_{k}"
         return None
 
+    def _room(self, ln: Lane, direction: int) -> float:
+        """Width of the lane beside ``ln`` on the same edge (same direction), 0 if none or closed to cars."""
+        k = ln.index + direction
+        if not 0 <= k < self.lane_count(ln.edge):
+            return 0.0
+        nb = self.lane(f"{ln.edge}_{k}")
+        try:
+            allowed = self.api.lane.getAllowed(nb.id)
+        except Exception:  # pragma: no cover - old SUMO
+            allowed = ()
+        if allowed and "passenger" not in allowed:
+            return 0.0
+        return nb.width
+
+    def clearances(self, lanes) -> tuple[float, float]:
+        """(left, right) drivable room beyond the edges of a lane sequence (m).
+
+        Conservative: the minimum over the normal lanes the sequence covers (junction-internal
+        lanes have no neighbours of their own; the lanes before and after them decide).
+        """
+        left = right = np.inf
+        for ln in lanes:
+            if ln.internal:
+                continue
+            left = min(left, self._room(ln, +1))
+            right = min(right, self._room(ln, -1))
+        return (0.0 if not np.isfinite(left) else float(left)), (0.0 if not np.isfinite(right) else float(right))
+
     # ------------------------------------------------------------------ chains
     def _ahead(self, start: str, route, ri: int, need_m: float):
         """Lanes after ``start`` along the route until ``need_m`` of length is collected."""
@@ -137,7 +165,9 @@ class LaneNetwork:
             starts = np.concatenate([[0.0], np.cumsum([ln.shape_len for ln in lanes])[:-1]])
             factors = np.array([ln.shape_len / ln.length if ln.length > 0 else 0.0 for ln in lanes])
             widths = np.concatenate([np.full(len(ln.shape), ln.width) for ln in lanes])
-            line = self.lines.add(pts, widths, name="lanes " + ",".join(ids[:3]) + ("..." if len(ids) > 3 else ""))
+            left, right = self.clearances(lanes)
+            line = self.lines.add(pts, widths, name="lanes " + ",".join(ids[:3]) + ("..." if len(ids) > 3 else ""),
+                                  left_clearance_m=left, right_clearance_m=right)
             ch = Chain(ids, starts, factors, line, float(self.lines.length[line]), 0.0, end,
                        {i: k for k, i in enumerate(ids)})
             self._chains[ids] = ch

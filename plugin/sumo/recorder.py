@@ -90,7 +90,7 @@ class LogRecorder:
         snap = np.empty((len(_SNAP), len(idx)))
         snap[0] = t
         snap[1], snap[2], snap[3] = veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx]
-        snap[4], snap[5] = f._speed[idx], f.steering_wheel_deg[idx]
+        snap[4], snap[5] = ctrl.speed_mps[idx], f.steering_wheel_deg[idx]
         snap[6], snap[7] = veh.yaw_rate_radps[idx], veh.beta_rad[idx]
         snap[8], snap[9], snap[10] = f.line[idx], f.s_m[idx], ctrl._base[idx]
         snap[11], snap[12], snap[13] = a.near_rad[idx], a.far_rad[idx], a.far_distance_m[idx]

@@ -1,0 +1,50 @@
+"""Linearised closed loop: two implementations agree; unstable profiles are refused."""
+
+import json
+
+import control
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from nlk.plugin.driver import DriverParams
+from nlk.plugin.errors import ProfileError
+from nlk.plugin.profiles import builtin_profiles, load_profile
+from nlk.plugin.stability import closed_loop, closed_loop_poles, pade_ss
+from nlk.plugin.vehicle import VehicleParams
+
+
+@pytest.mark.parametrize("v", [10.0, 25.0, 45.0])
+def test_numpy_loop_matches_python_control_interconnect(v):
+    for p in builtin_profiles():
+        fast = np.sort_complex(closed_loop_poles(p.driver, p.vehicle(), v))
+        ref = np.sort_complex(np.asarray(closed_loop(p.driver, p.vehicle(), v).poles()))
+        assert_allclose(fast, ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("delay", [0.05, 0.175, 0.6])
+def test_pade_matches_python_control(delay):
+    A, B, C, D = pade_ss(delay, 3)
+    ours = control.ss(A, B, C, D)
+    num, den = control.pade(delay, 3)
+    ref = control.tf(num, den)
+    for w in (0.1, 1.0, 10.0):
+        assert_allclose(ours(1j * w), ref(1j * w), rtol=1e-10)
+
+
+def test_builtins_stable_10_to_45():
+    for p in builtin_profiles():
+        for v in np.arange(10.0, 45.01, 2.5):
+            assert np.max(closed_loop_poles(p.driver, p.vehicle(), v).real) < 0
+
+
+def test_unstable_profile_refused_on_load_with_speed(tmp_path):
+    path = tmp_path / "wild.json"
+    path.write_text(json.dumps({"driver": {"near_gain_p": 0.6, "near_gain_i": 1.0, "far_gain_p": 0.05}}))
+    with pytest.raises(ProfileError, match=r"wild\.json: the driver-vehicle loop is unstable at \d+\.\d m/s"):
+        load_profile(path)
+
+
+def test_no_lag_case():
+    poles = closed_loop_poles(DriverParams(neuromuscular_lag_s=0.0), VehicleParams(), 30.0)
+    assert np.all(np.isfinite(poles))
