@@ -339,6 +339,7 @@ class DriverArray:
         P = {f.name: np.array([getattr(p, f.name) for p in self.params], float)
              for f in dataclasses.fields(DriverParams)}
         self.P = P
+        self._gains()
         self.ratio = np.asarray(steering_ratio, float)
         self.max_delta = np.deg2rad(np.asarray(max_steering_wheel_deg, float)) / self.ratio
         self.max_rate = np.deg2rad(np.asarray(max_steering_wheel_rate_degps, float)) / self.ratio * self.dt_s
@@ -386,6 +387,11 @@ class DriverArray:
                "delta_f", "noise", "wander_m")
     _LISTS = ("params", "keys", "_rngs")
 
+    def _gains(self) -> None:
+        P = self.P
+        self._kpn, self._kpf = P["near_gain_p"], P["far_gain_p"]
+        self._kin_dt, self._kif_dt = P["near_gain_i"] * self.dt_s, P["far_gain_i"] * self.dt_s
+
     def _delay_line(self, length: int) -> np.ndarray:
         """The delay buffer rolled so that the newest entry is last, padded to ``length``."""
         rolled = np.roll(self._buf, -self._head, axis=0)
@@ -401,6 +407,7 @@ class DriverArray:
         out.dt_s = self.dt_s
         out.n = len(idx)
         out.P = {k: v[idx] for k, v in self.P.items()}
+        out._gains()
         for name in self._ARRAYS:
             setattr(out, name, getattr(self, name)[idx].copy())
         for name in self._LISTS:
@@ -418,6 +425,7 @@ class DriverArray:
         out.dt_s = a.dt_s
         out.n = a.n + b.n
         out.P = {k: np.concatenate([a.P[k], b.P[k]]) for k in a.P}
+        out._gains()
         for name in DriverArray._ARRAYS:
             setattr(out, name, np.concatenate([getattr(a, name), getattr(b, name)]))
         for name in DriverArray._LISTS:
@@ -455,30 +463,28 @@ class DriverArray:
         ndarray, shape (N,)
             Front wheel angles (rad).
         """
-        P = self.P
         buf = self._buf
         head = self._head
         buf[head, :, 0] = e_near
         buf[head, :, 1] = e_far
         buf[head, :, 2] = feedforward
-        idx = (head - self.delay_steps) % self._buf_len
-        cols = self._cols
-        en = buf[idx, cols, 0]
-        ef = buf[idx, cols, 1]
-        ff = buf[idx, cols, 2]
+        delayed = buf[(head - self.delay_steps) % self._buf_len, self._cols]
+        en, ef, ff = delayed[:, 0], delayed[:, 1], delayed[:, 2]
         self._head = (head + 1) % self._buf_len
         w = self._white()
         self.noise = self.noise_a * self.noise + self.noise_b * w[:, 0]
         self.wander_m = self.wander_a * self.wander_m + self.wander_b * w[:, 1]
         c = self.error_clamp
-        di = (P["near_gain_i"] * np.minimum(np.maximum(en, -c), c)
-              + P["far_gain_i"] * np.minimum(np.maximum(ef, -c), c)) * self.dt_s
-        # anti-windup: do not integrate further into a saturated steering angle
-        sat = (np.abs(self.delta_f) >= self.max_delta) & (np.sign(di) == np.sign(self.delta_f))
-        lim = self.integral_limit
+        di = (self._kin_dt * np.minimum(np.maximum(en, -c), c)
+              + self._kif_dt * np.minimum(np.maximum(ef, -c), c))
         integral_before = self.integral
-        self.integral = np.minimum(np.maximum(self.integral + np.where(sat, 0.0, di), -lim), lim)
-        u = P["near_gain_p"] * en + P["far_gain_p"] * ef + self.integral + ff + self.noise
+        at_limit = np.abs(self.delta_f) >= self.max_delta
+        if at_limit.any():
+            # anti-windup: do not integrate further into a saturated steering angle
+            di = np.where(at_limit & (np.sign(di) == np.sign(self.delta_f)), 0.0, di)
+        lim = self.integral_limit
+        self.integral = np.minimum(np.maximum(self.integral + di, -lim), lim)
+        u = self._kpn * en + self._kpf * ef + self.integral + ff + self.noise
         rate = self.max_rate
         step = np.minimum(np.maximum(self.lag_alpha * (u - self.delta_f), -rate), rate)
         new = np.minimum(np.maximum(self.delta_f + step, -self.max_delta), self.max_delta)

@@ -20,6 +20,24 @@ from .road import RoadLines
 from .vehicle import VehicleFleet, VehicleParams, lateral_matrices
 
 
+#: Half span of the finite differences for the preferred path's curvature (m).
+FF_SPAN_M = 5.0
+
+
+def _path_curvature(s, heading, dstar, span_m):
+    """Curvature of the preferred path on a line's grid (1/m): the road's heading change
+    plus the second difference of d*, both over +-span_m (which also smooths the kinks
+    where d* is clipped)."""
+    ds = s[1] - s[0] if len(s) > 1 else 1.0
+    k = max(int(round(span_m / ds)), 1)
+    h = np.pad(heading, k, mode="edge")
+    d = np.pad(dstar, k, mode="edge")
+    n = len(s)
+    road = (h[2 * k:2 * k + n] - h[:n]) / (2 * k * ds)
+    lateral = (d[2 * k:2 * k + n] - 2.0 * d[k:k + n] + d[:n]) / (k * ds) ** 2
+    return road + lateral
+
+
 class Fleet:
     """Many NLK-steered vehicles on reference lines.
 
@@ -77,6 +95,7 @@ class Fleet:
         self._path_cache: dict = {}
         self._path_grid = np.zeros(0)
         self._path_lower = np.zeros(0)
+        self._path_kappa = np.zeros(0)
         self._path_upper = np.zeros(0)
         self._path_off = np.zeros(n, int)
         self._path_cnt = np.zeros(n, int)
@@ -110,8 +129,10 @@ class Fleet:
                 args = (key[1], key[2], g["left_clearance_m"], g["right_clearance_m"])
                 dstar = preferred_offset(g["s"], g["k"], g["w"], *args)
                 lower, upper = path_limits(g["w"], *args)
+                kpath = _path_curvature(g["s"], g["h"], dstar, FF_SPAN_M)
                 self._path_cache[key] = (len(self._path_grid), len(dstar))
                 self._path_grid = np.concatenate([self._path_grid, dstar])
+                self._path_kappa = np.concatenate([self._path_kappa, kpath])
                 self._path_lower = np.concatenate([self._path_lower, lower])
                 self._path_upper = np.concatenate([self._path_upper, upper])
             self._path_off[i], self._path_cnt[i] = self._path_cache[key]
@@ -203,6 +224,8 @@ class Fleet:
     def extra_offset_at(self, s_m, idx=None) -> np.ndarray:
         """The remaining lane-change offset (m) of vehicles ``idx`` at arc lengths ``s_m``."""
         idx = slice(None) if idx is None else idx
+        if not self._extra_from.any():
+            return 0.0
         u = (np.asarray(s_m) - self._extra_s0[idx]) / self._extra_len[idx]
         return self._extra_from[idx] * (1.0 - smootherstep(u))
 
@@ -285,13 +308,11 @@ class Fleet:
         self.desired_offset_m[idx] = d_here
         # anticipatory steering: steady cornering for the preferred path's curvature ahead
         s_ff = a.s_m + (self._ff_time if full else self._ff_time[idx]) * v
-        h2 = 5.0
-        line = self.line if full else self.line[idx]
-        dm = self.preferred_offset_at(s_ff - h2, idx) + self.extra_offset_at(s_ff - h2, idx)
-        d0 = self.preferred_offset_at(s_ff, idx) + self.extra_offset_at(s_ff, idx)
-        dp = self.preferred_offset_at(s_ff + h2, idx) + self.extra_offset_at(s_ff + h2, idx)
-        kp = (self.lines.heading_at(line, s_ff + h2) - self.lines.heading_at(line, s_ff - h2)) / (2 * h2)
-        kp = kp + (dp - 2.0 * d0 + dm) / (h2 * h2)
+        kp = self._path_kappa[self._path_index(s_ff, idx)]
+        if self._extra_from.any():
+            h2 = FF_SPAN_M
+            kp = kp + (self.extra_offset_at(s_ff + h2, idx) - 2.0 * self.extra_offset_at(s_ff, idx)
+                       + self.extra_offset_at(s_ff - h2, idx)) / (h2 * h2)
         sg = self._steer_gain if full else self._steer_gain[idx]
         gain = self._ff_gain if full else self._ff_gain[idx]
         self.feedforward[idx] = gain * (sg[:, 0] + sg[:, 1] * v * v) * kp
@@ -326,6 +347,18 @@ class Fleet:
         self.vehicle.step(delta, v)
         self.s_m = self.s_m + v * self.dt_s
         self.step_count += 1
+
+    def healthy(self) -> np.ndarray:
+        """Vehicles whose state is finite and physically sane (bool array, shape (N,)).
+
+        A vehicle that fails this must not be placed in SUMO; the adapter hands it back to
+        SUMO's own model and removes it from the fleet.
+        """
+        veh, drv = self.vehicle, self.driver
+        ok = np.isfinite(veh.x_m) & np.isfinite(veh.y_m) & np.isfinite(veh.yaw_rad)
+        ok &= np.isfinite(veh.beta_rad) & np.isfinite(veh.yaw_rate_radps) & np.isfinite(drv.delta_f)
+        ok &= np.isfinite(self.d_m) & (np.abs(veh.beta_rad) < 0.5) & (np.abs(veh.yaw_rate_radps) < 5.0)
+        return ok
 
     @property
     def steering_wheel_deg(self) -> np.ndarray:
