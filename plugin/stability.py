@@ -16,7 +16,7 @@ import numpy as np
 
 from .driver import DriverParams
 from .errors import ProfileError
-from .vehicle import VehicleParams, lateral_matrices, road_frame_ss
+from .vehicle import VehicleParams, road_frame_matrices, road_frame_ss
 
 
 def closed_loop(driver: DriverParams, vehicle: VehicleParams, speed_mps: float, pade_order: int = 3):
@@ -55,7 +55,8 @@ def closed_loop_poles(driver: DriverParams, vehicle: VehicleParams, speed_mps: f
     python-control's interconnect, and a test checks that both give the same poles.
     """
     v = float(speed_mps)
-    Ap, Bp, Cp = _road_frame_matrices(vehicle, v, driver.near_distance_m, driver.far_preview_s * v)
+    Ap, B4, C4, _ = road_frame_matrices(vehicle, v, driver.near_distance_m, driver.far_preview_s * v)
+    Bp, Cp = B4[:, 0], C4[:2]
     delay = driver.reaction_delay_s + 0.5 / driver.perception_hz
     if delay > 0:
         Ad1, Bd1, Cd1, Dd1 = pade_ss(delay, pade_order)
@@ -91,21 +92,6 @@ def closed_loop_poles(driver: DriverParams, vehicle: VehicleParams, speed_mps: f
     A2[ip, ip] += np.outer(Bp, Kp @ Dd @ Cp)
     A2[ip, ii] += Bp
     return np.linalg.eigvals(A2)
-
-
-def _road_frame_matrices(vehicle: VehicleParams, v: float, Dn: float, Df: float):
-    """A, B (delta column) and C (near, far rows) of eq. 23 with linear angles, no SUMO, no
-    python-control (the same numbers as :func:`nlk.plugin.vehicle.road_frame_ss`)."""
-    A2, B2 = lateral_matrices(vehicle, v)
-    A = np.zeros((4, 4))
-    A[:2, :2] = A2[0]
-    A[2, 1] = 1.0
-    A[3, 0] = v
-    A[3, 2] = v
-    B = np.zeros(4)
-    B[:2] = B2[0]
-    C = np.array([[0.0, 0.0, -1.0, -1.0 / Dn], [0.0, 0.0, -1.0, -1.0 / Df]])
-    return A, B, C
 
 
 def pade_ss(delay_s: float, order: int = 3):

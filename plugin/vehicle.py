@@ -229,19 +229,15 @@ def single_track_ss(params: VehicleParams, speed_mps: float):
                       states=["beta", "r"], inputs=["delta_f"], outputs=["beta", "r"])
 
 
-def road_frame_ss(params: VehicleParams, speed_mps: float, near_distance_m: float = 7.5,
-                  far_distance_m: float | None = None):
-    """The road-frame model of eq. 23/31 as a python-control StateSpace.
+def road_frame_matrices(params: VehicleParams, speed_mps: float, near_distance_m: float = 7.5,
+                        far_distance_m: float | None = None):
+    """Matrices (A, B, C, D) of the road-frame model of eq. 23/31 (numpy, no python-control).
 
     States ``[beta, r, dpsi, d]``; inputs ``[delta_f, kappa]`` (rad, 1/m); outputs
-    ``[theta_near, theta_far, d, dpsi]``. The angles are the linearised bearings of points
-    of the lane centre at ``near_distance_m`` and ``far_distance_m`` (default 4 s of
-    travel) ahead, counter-clockwise positive (see :mod:`nlk.plugin.perception`):
-    ``theta = -d/D - dpsi + kappa D / 2``. Eq. 31 prints the far row with -1 on dpsi where
-    eq. 30 has +1; the geometry gives one sign for both rows, as here.
+    ``[theta_near, theta_far, d, dpsi]``, the angles linearised as bearings of points of the
+    lane centre ``D`` ahead: ``theta = -d/D - dpsi + kappa D / 2``. ``far_distance_m``
+    defaults to 4 s of travel.
     """
-    import control
-
     v = float(speed_mps)
     Df = 4.0 * v if far_distance_m is None else float(far_distance_m)
     Dn = float(near_distance_m)
@@ -259,6 +255,19 @@ def road_frame_ss(params: VehicleParams, speed_mps: float, near_distance_m: floa
                   [0.0, 0.0, 0.0, 1.0],
                   [0.0, 0.0, 1.0, 0.0]])
     D = np.array([[0.0, Dn / 2.0], [0.0, Df / 2.0], [0.0, 0.0], [0.0, 0.0]])
+    return A, B, C, D
+
+
+def road_frame_ss(params: VehicleParams, speed_mps: float, near_distance_m: float = 7.5,
+                  far_distance_m: float | None = None):
+    """The road-frame model of eq. 23/31 as a python-control StateSpace.
+
+    See :func:`road_frame_matrices` for states, inputs and outputs. Eq. 31 prints the far
+    row with -1 on dpsi where eq. 30 has +1; the geometry gives one sign for both rows.
+    """
+    import control
+
+    A, B, C, D = road_frame_matrices(params, speed_mps, near_distance_m, far_distance_m)
     return control.ss(A, B, C, D, states=["beta", "r", "dpsi", "d"],
                       inputs=["delta_f", "kappa"],
                       outputs=["theta_near", "theta_far", "d", "dpsi"])
