@@ -294,7 +294,7 @@ class Fleet:
         lead = (self._path_lead if full else self._path_lead[idx]) * v
         s_here, s_near = a.s_m + lead, a.s_m + lead + Dn
         wander = self.driver.wander_m if full else self.driver.wander_m[idx]
-        px, py, h, _, _ = self.lines.frame(self.line if full else self.line[idx], a.s_m)
+        px, py, h = a.ref_x_m, a.ref_y_m, a.ref_heading_rad
         # the aim point wanders, within the path's clearance to the lane edges
         d_here = self._aim_offset(s_here, idx, wander)
         d_near = self._aim_offset(s_near, idx, wander)

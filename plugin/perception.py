@@ -36,6 +36,7 @@ TANGENT_MAX_PREVIEW_S = 4.0
 STRAIGHT_CURVATURE = 5e-5
 _COARSE = 40
 _U = np.linspace(0.0, 1.0, _COARSE)
+_NEIGHBOURS = np.array([-1, 0, 1])
 
 
 #: Rise of the mean curvature ahead over which the tangent point takes over (1/m).
@@ -68,6 +69,7 @@ class Angles:
     side : +1 when the road ahead bends left, -1 right, 0 straight.
     far_s_m : arc length of the far point (m).
     near_x_m, near_y_m, far_x_m, far_y_m : world positions of the near and far points (m).
+    ref_x_m, ref_y_m, ref_heading_rad : lane centre point and heading at s (m, m, rad).
     """
 
     s_m: np.ndarray
@@ -86,11 +88,18 @@ class Angles:
     near_y_m: np.ndarray
     far_x_m: np.ndarray
     far_y_m: np.ndarray
+    ref_x_m: np.ndarray
+    ref_y_m: np.ndarray
+    ref_heading_rad: np.ndarray
 
 
-def _bearing(px, py, x, y, yaw):
+def _bearing(px, py, x, y, c, s):
+    """Bearing (rad, in (-pi, pi]) and range (m) of points seen from (x, y) with heading
+    cos/sin (c, s): the point rotated into the vehicle frame, no angle wrapping needed."""
     dx, dy = px - x, py - y
-    return wrap_angle(np.arctan2(dy, dx) - yaw), np.hypot(dx, dy)
+    fwd = dx * c + dy * s
+    left = dy * c - dx * s
+    return np.arctan2(left, fwd), np.hypot(dx, dy)
 
 
 def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_preview_s,
@@ -130,24 +139,29 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     dmax = np.maximum(TANGENT_MAX_PREVIEW_S * v, dmin + 10.0)
     dvp = np.maximum(Tp * v, dmin)
     dist = dmin + (dmax - dmin)[:, None] * _U[None, :]
-    q = np.concatenate([s[:, None], (s + Dn)[:, None], (s + dvp)[:, None], s[:, None] + dist], axis=1)
+    # exact frames at: the vehicle, the near point, the vanishing point, both ends of the
+    # tangent search range (the mean curvature ahead comes from their headings)
+    q = np.column_stack([s, s + Dn, s + dvp, s + dmin, s + dmax])
     L2 = line[:, None]
     qx, qy, qh, qk, qw = lines.frame(L2, q)
+    # the edge samples of the search snap to the nearest grid point (cheap gathers); the
+    # parabolic refinement below makes the extreme bearing smooth again
+    cx, cy, ch, cw, ck, dist = lines.grid_samples(L2, s[:, None] + dist, s)
     h, kap = qh[:, 0], qk[:, 0]
     dpsi = wrap_angle(yaw - h)
-    near, _ = _bearing(qx[:, 1], qy[:, 1], x, y, yaw)
+    cyaw, syaw = np.cos(yaw), np.sin(yaw)
+    near, _ = _bearing(qx[:, 1], qy[:, 1], x, y, cyaw, syaw)
     near_lin = -d / Dn - dpsi + kap * Dn / 2.0
-    v_bear, v_range = _bearing(qx[:, 2], qy[:, 2], x, y, yaw)
+    v_bear, v_range = _bearing(qx[:, 2], qy[:, 2], x, y, cyaw, syaw)
     v_s = s + dvp
     far_lin_v = -d / dvp - dpsi + qk[:, 2] * dvp / 2.0
 
-    cx, cy, ch, ck, cw = qx[:, 3:], qy[:, 3:], qh[:, 3:], qk[:, 3:], qw[:, 3:]
     # mean curvature over the range, from the heading change (continuous in s)
-    kmean = (ch[:, -1] - ch[:, 0]) / (dmax - dmin)
+    kmean = (qh[:, 4] - qh[:, 3]) / (dmax - dmin)
     side = np.where(np.abs(kmean) > STRAIGHT_CURVATURE, np.sign(kmean), 0.0)
     off = 0.5 * cw * side[:, None]
     ex, ey = cx - off * np.sin(ch), cy + off * np.cos(ch)
-    b, rng = _bearing(ex, ey, x[:, None], y[:, None], yaw[:, None])
+    b, rng = _bearing(ex, ey, x[:, None], y[:, None], cyaw[:, None], syaw[:, None])
     sb = side[:, None] * b
     j = np.argmin(sb, axis=1)
     rows = np.arange(n)
@@ -157,16 +171,27 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     safe = np.abs(denom) > 1e-15
     delta = np.where(safe, 0.5 * (y0 - y2) / np.where(safe, denom, 1.0), 0.0)
     delta = np.minimum(np.maximum(delta, -1.0), 1.0)
-    # parabolic estimate of the extreme bearing and of its distance
-    step = (dmax - dmin) / (_COARSE - 1)
-    t_dist = dist[rows, jc] + delta * step
-    r0, r1, r2 = rng[rows, jc - 1], rng[rows, jc], rng[rows, jc + 1]
-    t_range = r1 + 0.5 * delta * (r2 - r0) + 0.5 * delta * delta * (r0 - 2 * r1 + r2)
+    # where the line of sight is tangent to the edge (edge heading = sight direction):
+    # interpolate that zero between the samples around the minimum
+    j3 = jc[:, None] + _NEIGHBOURS
+    r3 = rows[:, None]
+    tang = np.sin(ch[r3, j3] - yaw[:, None] - b[r3, j3])  # sign of (edge heading - sight)
+    first = tang[:, 0] * tang[:, 1] <= 0.0
+    fa = np.where(first, tang[:, 0], tang[:, 1])
+    fb = np.where(first, tang[:, 1], tang[:, 2])
+    ja = np.where(first, jc - 1, jc)
+    den = fa - fb
+    u = np.where(np.abs(den) > 1e-15, fa / np.where(den == 0, 1.0, den), 0.5)
+    u = np.minimum(np.maximum(u, 0.0), 1.0)
+
+    def _lerp(arr):
+        return arr[rows, ja] + u * (arr[rows, ja + 1] - arr[rows, ja])
+
+    t_dist = _lerp(dist)
+    t_range = _lerp(rng)
     t_s = s + t_dist
     k_t = ck[rows, jc]
-    # tangent point position: the edge sample at the parabolic optimum
-    t_x = ex[rows, jc] + delta * 0.5 * (ex[rows, jc + 1] - ex[rows, jc - 1])
-    t_y = ey[rows, jc] + delta * 0.5 * (ey[rows, jc + 1] - ey[rows, jc - 1])
+    t_x, t_y = _lerp(ex), _lerp(ey)
     # the far point moves continuously between vanishing and tangent point: the extreme
     # bearing of the inner edge is a continuous function of the pose even where the point
     # that has it jumps (a curve ending), and the weight of the tangent point grows with
@@ -187,7 +212,7 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     far_lin_t = side * t_range / r_v - dpsi
     far_lin = wt * far_lin_t + (1.0 - wt) * far_lin_v
     return Angles(s, d, dpsi, kap, near, far, near_lin, far_lin, far_dist, wt, side, far_s,
-                  qx[:, 1], qy[:, 1], fx, fy)
+                  qx[:, 1], qy[:, 1], fx, fy, qx[:, 0], qy[:, 0], h)
 
 
 def tangent_distance(radius_m, inner_radius_m):

@@ -196,6 +196,19 @@ class RoadLines:
         w = self.W[g] + f * (self.W[g + 1] - self.W[g])
         return x, y, h, k, w
 
+    def grid_samples(self, line, s, s_from):
+        """Grid points nearest to arc lengths s (no interpolation), for dense searches.
+
+        Returns x, y, heading, width, curvature at the snapped points and their distance
+        from ``s_from`` (m); points beyond the line's ends stay at the end points.
+        """
+        line = np.asarray(line, dtype=int)
+        n1 = self.count[line] - 1
+        i = np.minimum(np.maximum(np.rint(np.asarray(s) * (1.0 / self.spacing_m)).astype(int), 0), n1)
+        g = self.offset[line] + i
+        dist = self.S[g] - np.asarray(s_from)[..., None]
+        return self.X[g], self.Y[g], self.H[g], self.W[g], self.K[g], dist
+
     def heading_at(self, line, s) -> np.ndarray:
         """Heading of the line at arc length s (rad, mathematical convention, unwrapped)."""
         g, f, _ = self._locate(line, s)
@@ -262,7 +275,7 @@ class RoadLines:
             s0 = np.broadcast_to(np.asarray(s_hint, float), x.shape)
         else:
             s0 = self._window_search(line, x, y, np.broadcast_to(np.asarray(s_hint, float), x.shape), window_m)
-        s, d, resid = self._newton(line, x, y, s0)
+        s, d, resid = self._newton(line, x, y, s0, iterations=1 if hint_is_close else 2)
         if hint_is_close:
             bad = np.abs(resid) > 1e-4
             if bad.any():
@@ -272,15 +285,16 @@ class RoadLines:
                 s[bad], d[bad] = s_b, d_b
         return s, d
 
-    def _newton(self, line, x, y, s):
-        """Refine s so that point_at(s) is the foot of the normal through (x, y)."""
-        for it in range(3):
+    def _newton(self, line, x, y, s, iterations: int = 2):
+        """Refine s so that point_at(s) is the foot of the normal through (x, y); returns
+        s, d and the remaining along-track residual (m)."""
+        for it in range(iterations + 1):
             px_, py_, h, k, _ = self.frame(line, s)
             c, sn = np.cos(h), np.sin(h)
             rx, ry = x - px_, y - py_
             d = ry * c - rx * sn
             along = rx * c + ry * sn
-            if it == 2:
+            if it == iterations:
                 return s, d, along
             s = s + along / np.maximum(1.0 - k * d, 0.2)
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 import zlib
 from dataclasses import dataclass
 
@@ -42,6 +43,7 @@ PARAM_KEY = "nlk.profile"
 _VAR_LANE_ID, _VAR_LANEPOSITION, _VAR_SPEED = 0x51, 0x56, 0x40
 _VAR_DEPARTED, _VAR_ARRIVED, _VAR_TELEPORT_START = 0x74, 0x7A, 0x76
 _LCA_LEFT, _LCA_RIGHT = 2, 4
+_LCA_STRATEGIC = 8
 _LCA_REASONS = 8 | 16 | 32 | 64  # strategic, cooperative, speed gain, keep right
 _LCA_BLOCKED = 268459520
 _LCA_TRACI = 512
@@ -94,13 +96,20 @@ class NLKController(_Base):
     seed : int
         Run seed (each vehicle's noise stream depends only on (seed, id)).
     lane_change_s : float
-        Duration over which the driver steers into a new lane (s).
+        Duration over which the driver steers into a new lane (s); shorter for a strategic
+        change (the route needs another lane) when the distance left demands it.
+    min_lane_change_s : float
+        Shortest lane change a person would make (s); with less room the vehicle is handed to
+        SUMO's own lane-change model (one warning) and taken back on a lane of its route.
+    intent_hz : float
+        How often each ego's lane-change wishes are read from SUMO (Hz, staggered over the egos).
     recorder : object, optional
         Receives 100 Hz log blocks (see :class:`nlk.plugin.sumo.recorder.LogRecorder`).
     """
 
     def __init__(self, api=None, egos=None, profiles=("balanced",), ego_share: float = 0.0,
-                 use_params: bool = True, seed: int = 0, lane_change_s: float = 8.0,
+                 use_params: bool = True, seed: int = 0, lane_change_s: float = 6.0,
+                 min_lane_change_s: float = 3.0, intent_hz: float = 4.0,
                  stop_speed_mps: float = 0.5, resume_speed_mps: float = 3.0, recorder=None,
                  dt_s: float = 0.01) -> None:
         self.api = _api_module(api)
@@ -117,6 +126,10 @@ class NLKController(_Base):
         self.ego_share = float(ego_share)
         self.use_params = bool(use_params)
         self.lane_change_s = float(lane_change_s)
+        self.min_lane_change_s = float(min_lane_change_s)
+        self.intent_hz = float(intent_hz)
+        self._intent_every = 1
+        self._persist_s = 0.3
         self.stop_speed = float(stop_speed_mps)
         self.resume_speed = float(resume_speed_mps)
         self.recorder = recorder
@@ -132,7 +145,7 @@ class NLKController(_Base):
         self._decided: dict = {}     # id -> profile or None (not an ego)
         self._lcmode: dict = {}
         self._subscribed = False
-        self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0}
+        self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "wall_update_s": 0.0, "wall_core_s": 0.0}
         # per-ego state (parallel to fleet order)
         self._chain: list = []       # chain the model keeps (fleet.line)
         self._schain: list = []      # chain of the lane SUMO has the vehicle on
@@ -142,6 +155,7 @@ class NLKController(_Base):
         self._f2cg = np.zeros(0)
         self._changing = np.zeros(0, bool)
         self._lc_dir = np.zeros(0, int)
+        self._urgent = np.zeros(0, bool)
         self._cooldown = np.zeros(0)
         self._intent_since = np.full(0, np.nan)
         self.speed_mps = np.zeros(0)   # SUMO speed of each ego over the current step (m/s)
@@ -152,8 +166,14 @@ class NLKController(_Base):
     # ------------------------------------------------------------------ public API
     def step(self, t=0):
         """Step-listener entry point (libsumo passes 0 as ``t``: the time is read from SUMO)."""
+        t0 = time.perf_counter()
         self.update()
+        self.counters["wall_update_s"] += time.perf_counter() - t0
         return True
+
+    def timing_reset(self) -> None:
+        """Zero the wall-time counters (``wall_update_s``: whole update, ``wall_core_s``: Fleet.step)."""
+        self.counters["wall_update_s"] = self.counters["wall_core_s"] = 0.0
 
     def attach(self, veh_id: str, profile="balanced") -> None:
         """Steer ``veh_id`` (now, if it is in the network, else when it departs)."""
@@ -215,6 +235,11 @@ class NLKController(_Base):
     def _subscribe_sim(self) -> None:
         self.api.simulation.subscribe([_VAR_DEPARTED, _VAR_ARRIVED, _VAR_TELEPORT_START])
         self._subscribed = True
+        try:
+            dt = float(self.api.simulation.getDeltaT())
+        except Exception:  # pragma: no cover
+            dt = 0.1
+        self._intent_every = max(1, int(round(1.0 / (self.intent_hz * dt)))) if self.intent_hz > 0 else 1
 
     # ------------------------------------------------------------------ main update
     def update(self) -> None:
@@ -303,10 +328,15 @@ class NLKController(_Base):
         nsub = int(round((t - self._t_model) / self.dt_s)) if self._t_model is not None else 0
         rec = self.recorder
         t0 = self._t_model
-        for k in range(max(nsub, 0)):
-            fleet.step(v)
-            if rec is not None:
+        w0 = time.perf_counter()
+        if rec is None:
+            for k in range(max(nsub, 0)):
+                fleet.step(v)
+        else:
+            for k in range(max(nsub, 0)):
+                fleet.step(v)
                 rec.collect(self, t0 + (k + 1) * self.dt_s)
+        self.counters["wall_core_s"] += time.perf_counter() - w0
         self.counters["substeps"] += max(nsub, 0)
         # 2) where SUMO has the vehicles: arc length of the front on the SUMO lane's line
         lost, lost_why = [], []
@@ -360,7 +390,11 @@ class NLKController(_Base):
         # 4) chain bookkeeping for the model line (continuations near the end of a line)
         s_sumo = s_sumo - self._update_model_chains(s_new)
         # 5) lane changes wanted by SUMO or requested
-        self._lane_change_intents(t, lanes)
+        gone = self._lane_change_intents(t, lanes, pos)
+        if gone:
+            if not self._n:
+                return
+            s_sumo = np.delete(s_sumo, gone)
         # 6) lateral offset of the front bumper on the SUMO lane; switch the SUMO lane at the crossing
         self._place(t, None, s_sumo)
 
@@ -416,29 +450,73 @@ class NLKController(_Base):
         return None, None
 
     # ------------------------------------------------------------------ lane changes
-    def _lane_change_intents(self, t: float, lanes) -> None:
+    def _room_to_change(self, vid: str, lane: str, pos: float):
+        """(distance left on ``lane`` before the route needs another lane (m), signed number of
+        lane changes SUMO needs), from SUMO's best lanes; (inf, 0) if unknown."""
+        try:
+            best = self.api.vehicle.getBestLanes(vid)
+        except Exception:
+            return np.inf, 0
+        for b in best:
+            if b[0] == lane:
+                return float(b[1]) - float(pos), int(b[3])
+        return np.inf, 0
+
+    def _lane_change_intents(self, t: float, lanes, pos) -> list:
+        """Start the lane changes SUMO wants (or that were requested); returns the egos handed
+        back because there is no room left to change lanes as a person would.
+
+        Strategic changes (the route needs another lane) start at once; their duration shrinks
+        with the distance left (``n`` changes must fit with the driver's preview lead before the
+        lane ends); below ``min_lane_change_s`` the vehicle is handed to SUMO's own lane-change
+        model (one warning) and taken back once it is on a lane of its route.
+        """
         V = self.api.vehicle
         fleet = self.fleet
-        start_idx, start_chain = [], []
+        start_idx, start_chain, start_dur, give_up, why = [], [], [], [], []
+        # SUMO's lane-change wishes are read at about intent_hz per vehicle (staggered), as a
+        # person glances at the mirrors: reading them every step costs two calls per vehicle
+        every = self._intent_every
+        phase = self.counters["steps"] % every
         for i in range(self._n):
             if self._changing[i]:
                 continue
             vid = self.ids[i]
-            want = self._requests.pop(vid, 0)
-            if not want and t >= self._cooldown[i]:
+            want = self._requests.pop(vid, 0) if self._requests else 0
+            strategic = blocked = False
+            if not want and (i + phase) % every == 0 and t >= self._cooldown[i] and not lanes[i].startswith(":"):
                 for direction, bit in ((1, _LCA_LEFT), (-1, _LCA_RIGHT)):
                     st = V.getLaneChangeState(vid, direction)
                     s = st[1] if st[1] & _LCA_TRACI else st[0]
-                    if (s & bit) and (s & _LCA_REASONS) and not (s & _LCA_BLOCKED) and not (s & (_LCA_LEFT + _LCA_RIGHT - bit)):
+                    if (s & bit) and (s & _LCA_REASONS) and not (s & (_LCA_LEFT + _LCA_RIGHT - bit)):
+                        if s & _LCA_BLOCKED:
+                            blocked = blocked or bool(s & _LCA_STRATEGIC)
+                            continue
                         want = direction
+                        strategic = bool(s & _LCA_STRATEGIC)
                         break
-                if want:
+                if want and not strategic:
+                    # tactical wishes (speed gain, keep right, cooperation) must persist a moment
                     if np.isnan(self._intent_since[i]):
                         self._intent_since[i] = t
-                    if t - self._intent_since[i] < 0.3 - 1e-9:
+                    if t - self._intent_since[i] < self._persist_s - 1e-9:
                         want = 0
-                else:
+                elif not want:
                     self._intent_since[i] = np.nan
+            dur = self.lane_change_s
+            if strategic or blocked:
+                rem, n = self._room_to_change(vid, lanes[i], pos[i])
+                n = max(abs(n), 1)
+                v = max(float(self.speed_mps[i]), 1.0)
+                lead = float(fleet.profiles[i].path.lead_s)
+                # each change: preview lead + ramp; keep a margin of 1 s before the lane's end
+                fit = (rem / v - 1.0) / n - lead
+                if fit < self.min_lane_change_s:
+                    give_up.append(i)
+                    why.append(f"no room to change lanes as a person would ({rem:.0f} m left for {n} "
+                               f"lane change(s) at {v:.1f} m/s)")
+                    continue
+                dur = min(dur, fit)
             if not want:
                 continue
             target = self.net.neighbour(lanes[i], want)
@@ -450,7 +528,9 @@ class NLKController(_Base):
             ch = self.net.chain_from(target, route, ri)
             start_idx.append(i)
             start_chain.append(ch)
+            start_dur.append(dur)
             self._lc_dir[i] = want
+            self._urgent[i] = strategic
         if start_idx:
             idx = np.array(start_idx)
             for i, ch in zip(start_idx, start_chain):
@@ -461,8 +541,15 @@ class NLKController(_Base):
                 self._changing[i] = True
                 self._intent_since[i] = np.nan
                 self.events.append(Event(t, self.ids[i], "lane_change", "left" if self._lc_dir[i] > 0 else "right"))
-            fleet.change_line(idx, np.array([c.line for c in start_chain]), self.lane_change_s)
+            durs = np.array(start_dur)
+            lines_new = np.array([c.line for c in start_chain])
+            for d in np.unique(durs):      # Fleet.change_line takes one duration per call
+                m = durs == d
+                fleet.change_line(idx[m], lines_new[m], float(d))
             self.counters["lane_changes"] += len(start_idx)
+        if give_up:
+            self._handback(give_up, why, t)
+        return give_up
 
     def _sumo_lane_change(self, i: int, lane_id: str, t: float) -> bool:
         """SUMO put ego i on ``lane_id`` itself: follow that lane from now on (continuous)."""
@@ -520,7 +607,7 @@ class NLKController(_Base):
                     s_f[k], d_f[k] = st[0], dt_[0]
             elif fleet.extra_offset_at(fleet.s_m[i:i + 1], np.array([i]))[0] == 0.0:
                 self._changing[i] = False
-                self._cooldown[i] = t + 2.0
+                self._cooldown[i] = t + (0.5 if self._urgent[i] else 2.0)
         ok = np.isfinite(d_f) & (np.abs(d_f) < 10.0)
         if not ok.all():
             bad = list(idx[~ok])
@@ -606,6 +693,7 @@ class NLKController(_Base):
         self._f2cg = np.concatenate([self._f2cg, f2cg])
         self._changing = np.concatenate([self._changing, np.zeros(k, bool)])
         self._lc_dir = np.concatenate([self._lc_dir, np.zeros(k, int)])
+        self._urgent = np.concatenate([self._urgent, np.zeros(k, bool)])
         self._cooldown = np.concatenate([self._cooldown, np.full(k, t + 1.0)])
         self._intent_since = np.concatenate([self._intent_since, np.full(k, np.nan)])
         self.speed_mps = np.concatenate([self.speed_mps, np.array(speeds, float)])
@@ -650,7 +738,7 @@ class NLKController(_Base):
         self.ids = [self.ids[i] for i in keep]
         self._chain = [self._chain[i] for i in keep]
         self._schain = [self._schain[i] for i in keep]
-        for name in ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_cooldown", "_intent_since", "speed_mps"):
+        for name in ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_urgent", "_cooldown", "_intent_since", "speed_mps"):
             setattr(self, name, getattr(self, name)[keep].copy())
         self._n = len(self.ids)
 
@@ -668,6 +756,11 @@ class NLKController(_Base):
                 lane = V.getLaneID(vid)
                 if lane.startswith(":") or V.getSpeed(vid) < self.resume_speed:
                     continue
+                if reason.startswith("no room to change lanes"):
+                    # SUMO's own lane change first: back on a lane that continues along the route
+                    if self._room_to_change(vid, lane, V.getLanePosition(vid))[1] != 0 or \
+                            abs(V.getLateralLanePosition(vid)) > 0.5:
+                        continue
             except Exception:
                 continue
             new_ids.append(vid)

@@ -1,0 +1,149 @@
+"""``nlk bench sumo``: the cost of NLK steering in SUMO, measured against SUMO itself.
+
+The test highway (2 lanes, 14 km) with ``n`` vehicles spread along it at t = 0 (every 2·14 km / n
+along both lanes, speed factors drawn by SUMO from its seed): once with SUMO's own sub-lane
+model only, once with every vehicle steered by NLK (the three built-in profiles in turn),
+same seed, same demand, in the same run (libsumo allows one simulation at a time: each is
+closed before the next starts). Figures: wall time per SUMO step, the ratio NLK / SUMO, and
+the cost per vehicle and step (µs), split into SUMO, the adapter (Python loops over SUMO
+getters and setters, chains) and the model core (``Fleet.step``). Then the same through
+TraCI (socket, a ``sumo`` process). Prints figures, no pass/fail; the floors (issue 3) are
+for libsumo: ratio <= 1.5 at 0.1 s steps, <= 2.0 at 0.01 s.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+PROFILES = ("balanced", "cautious", "aggressive")
+FLOORS = {0.1: 1.5, 0.01: 2.0}
+
+
+def _sumo_binary() -> str:
+    try:
+        import sumo
+        exe = os.path.join(sumo.SUMO_HOME, "bin", "sumo")
+        if os.path.isfile(exe):
+            return exe
+    except ImportError:  # pragma: no cover
+        pass
+    return "sumo"
+
+
+def _add_demand(api, n: int) -> None:
+    """``n`` vehicles spread evenly along both lanes of the whole route, departing now."""
+    edges = list(api.route.getEdges("highway"))
+    lengths = [api.lane.getLength(f"{e}_0") for e in edges]
+    total = sum(lengths)
+    api.vehicletype.copy("DEFAULT_VEHTYPE", "bench")
+    api.vehicletype.setSpeedDeviation("bench", 0.1)
+    api.vehicletype.setMaxSpeed("bench", 40.0)
+    per_lane = (n + 1) // 2
+    spacing = (total - 200.0) / per_lane
+    made = set()
+    for i in range(n):
+        lane = i % 2
+        p = 50.0 + (i // 2) * spacing + (0.5 * spacing if lane else 0.0)
+        k = 0
+        while k < len(edges) - 1 and p > lengths[k] - 10.0:
+            p -= lengths[k]
+            k += 1
+        p = min(max(p, 5.0), lengths[k] - 10.0)
+        rid = f"bench_r{k}"
+        if rid not in made:
+            api.route.add(rid, edges[k:])
+            made.add(rid)
+        api.vehicle.add(f"v{i:04d}", rid, typeID="bench", depart="now", departLane=str(lane),
+                        departPos=f"{p:.2f}", departSpeed="desired")
+
+
+def measure(api_name: str = "libsumo", nlk: bool = True, n: int = 200, step_s: float = 0.1,
+            sim_s: float = 60.0, warmup_s: float = 2.0, seed: int = 1) -> dict:
+    """One run: wall time of ``sim_s`` simulated seconds after ``warmup_s`` (s), vehicle-steps
+    and, with ``nlk``, the controller's own timing."""
+    from ...networks import test_highway_files
+    from .controller import NLKController
+
+    cfg = str(test_highway_files()["config"])
+    args = ["-c", cfg, "--step-length", f"{step_s:g}", "--no-step-log", "--no-warnings", "--seed", str(seed),
+            "--collision.action", "warn", "--begin", "0"]
+    if api_name == "libsumo":
+        import libsumo as api
+        api.start(["sumo"] + args)
+    else:
+        import traci as api
+        api.start([_sumo_binary()] + args)
+    ctrl = lid = None
+    try:
+        _add_demand(api, n)
+        if nlk:
+            ctrl = NLKController(api, ego_share=1.0, profiles=PROFILES, use_params=False, seed=seed)
+            lid = api.addStepListener(ctrl)
+        warm = int(round(warmup_s / step_s))
+        steps = int(round(sim_s / step_s))
+        for _ in range(warm):
+            api.simulationStep()
+        if ctrl is not None:
+            ctrl.timing_reset()
+        veh_steps = 0
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            api.simulationStep()
+            veh_steps += api.vehicle.getIDCount()
+        wall = time.perf_counter() - t0
+        out = {"api": api_name, "nlk": nlk, "n": n, "step_s": step_s, "steps": steps, "wall_s": wall,
+               "vehicle_steps": veh_steps, "us_per_vehicle_step": wall / max(veh_steps, 1) * 1e6}
+        if ctrl is not None:
+            out["egos"] = len(ctrl.egos)
+            out["handbacks"] = sum(1 for e in ctrl.events if e.kind == "handback")
+            out["lane_changes"] = ctrl.counters["lane_changes"]
+            out["adapter_s"] = ctrl.counters["wall_update_s"] - ctrl.counters["wall_core_s"]
+            out["core_s"] = ctrl.counters["wall_core_s"]
+        return out
+    finally:
+        if lid is not None:
+            try:
+                api.removeStepListener(lid)
+            except Exception:  # pragma: no cover
+                pass
+        api.close()
+
+
+def _pair(api_name, n, step_s, sim_s, out) -> dict:
+    base = measure(api_name, False, n, step_s, sim_s)
+    run = measure(api_name, True, n, step_s, sim_s)
+    ratio = run["wall_s"] / base["wall_s"]
+    vs = max(run["vehicle_steps"], 1)
+    plug_us = (run["wall_s"] - base["wall_s"]) / vs * 1e6
+    res = {"api": api_name, "n": n, "step_s": step_s, "sim_s": sim_s, "ratio": ratio,
+           "sumo_us_per_vehicle_step": base["us_per_vehicle_step"],
+           "nlk_us_per_vehicle_step": run["us_per_vehicle_step"],
+           "plugin_us_per_vehicle_step": plug_us,
+           "adapter_us_per_vehicle_step": run["adapter_s"] / vs * 1e6,
+           "core_us_per_vehicle_step": run["core_s"] / vs * 1e6,
+           "ms_per_step_sumo": base["wall_s"] / base["steps"] * 1e3,
+           "ms_per_step_nlk": run["wall_s"] / run["steps"] * 1e3,
+           "egos": run["egos"], "handbacks": run["handbacks"]}
+    floor = FLOORS.get(step_s) if api_name == "libsumo" else None
+    out(f"  {api_name:7s} step {step_s:<4g} s, {n} vehicles, {sim_s:g} s simulated: "
+        f"SUMO {res['ms_per_step_sumo']:7.2f} ms/step, NLK {res['ms_per_step_nlk']:7.2f} ms/step, "
+        f"ratio {ratio:5.2f}" + (f" (floor <= {floor:g})" if floor else ""))
+    out(f"          per vehicle-step: SUMO alone {res['sumo_us_per_vehicle_step']:6.1f} us, with NLK "
+        f"{res['nlk_us_per_vehicle_step']:6.1f} us (+{plug_us:5.1f} us: adapter "
+        f"{res['adapter_us_per_vehicle_step']:5.1f} us, core {res['core_us_per_vehicle_step']:5.1f} us); "
+        f"{res['egos']} egos at the end, {res['handbacks']} handed back")
+    return res
+
+
+def run(quick: bool = False, out=print) -> dict:
+    """Measure NLK-steered SUMO against SUMO's own sub-lane model; returns the figures by case."""
+    n = 50 if quick else 200
+    cases = [("libsumo", 0.1, 60.0), ("libsumo", 0.01, 5.0 if quick else 10.0),
+             ("traci", 0.1, 10.0 if quick else 30.0)]
+    out(f"nlk bench sumo: test highway, {n} vehicles all steered by NLK vs SUMO's sub-lane model "
+        "(same seed and demand)")
+    results = {}
+    for api_name, step, sim in cases:
+        results[f"{api_name}@{step:g}"] = _pair(api_name, n, step, sim, out)
+    return results
