@@ -23,6 +23,10 @@ import numpy as np
 
 from .errors import RoadError
 
+#: Largest correction of a tracked vehicle's arc length accepted from one Newton step (m);
+#: larger ones fall back to a window search.
+TRACK_TOLERANCE_M = 0.3
+
 
 def _clean_polyline(points, where: str) -> np.ndarray:
     pts = np.asarray(points, dtype=float)
@@ -140,6 +144,20 @@ class RoadLines:
         self.length = np.array([p["length"] for p in parts])
         for key, attr in (("s", "S"), ("x", "X"), ("y", "Y"), ("h", "H"), ("k", "K"), ("w", "W")):
             setattr(self, attr, np.concatenate([p[key] for p in parts]))
+        # per-segment differences (0 after each line's last point), for cheap lookups
+        def fwd(a):
+            d = np.zeros_like(a)
+            d[:-1] = a[1:] - a[:-1]
+            d[self.offset + self.count - 1] = 0.0
+            return d
+
+        self.DX, self.DY, self.DH, self.DW = fwd(self.X), fwd(self.Y), fwd(self.H), fwd(self.W)
+        ds = fwd(self.S)
+        self.IS = np.where(ds > 0, 1.0 / np.where(ds > 0, ds, 1.0), 0.0)
+        self.K2 = self.K.copy()
+        self.K2[:-1] = self.K[1:]
+        self._n2 = self.count - 2
+        self._inv_ds = 1.0 / self.spacing_m
         self._trees = [None] * len(parts)
 
     def __len__(self) -> int:
@@ -161,14 +179,11 @@ class RoadLines:
         """Grid index, fraction and overshoot beyond the ends for (line, s)."""
         line = np.asarray(line, dtype=int)
         s = np.asarray(s, dtype=float)
-        L = self.length[line]
-        sc = np.minimum(np.maximum(s, 0.0), L)
+        sc = np.minimum(np.maximum(s, 0.0), self.length[line])
         extra = s - sc
-        n2 = self.count[line] - 2
-        i = np.maximum(np.minimum((sc * (1.0 / self.spacing_m)).astype(int), n2), 0)
+        i = np.minimum((sc * self._inv_ds).astype(int), self._n2[line])
         g = self.offset[line] + i
-        s0 = self.S[g]
-        f = np.minimum(np.maximum((sc - s0) / (self.S[g + 1] - s0), 0.0), 1.0)
+        f = np.minimum((sc - self.S[g]) * self.IS[g], 1.0)
         return g, f, extra
 
     def frame(self, line, s):
@@ -186,14 +201,12 @@ class RoadLines:
             Lane width (m).
         """
         g, f, extra = self._locate(line, s)
-        X, Y, H = self.X, self.Y, self.H
-        h = H[g] + f * (H[g + 1] - H[g])
+        h = self.H[g] + f * self.DH[g]
         c, sn = np.cos(h), np.sin(h)
-        x = X[g] + f * (X[g + 1] - X[g]) + extra * c
-        y = Y[g] + f * (Y[g + 1] - Y[g]) + extra * sn
-        k = np.where(f < 0.5, self.K[g], self.K[g + 1])
-        k = np.where(extra != 0.0, 0.0, k)
-        w = self.W[g] + f * (self.W[g + 1] - self.W[g])
+        x = self.X[g] + f * self.DX[g] + extra * c
+        y = self.Y[g] + f * self.DY[g] + extra * sn
+        k = np.where(f < 0.5, self.K[g], self.K2[g]) * (extra == 0.0)
+        w = self.W[g] + f * self.DW[g]
         return x, y, h, k, w
 
     def grid_samples(self, line, s, s_from):
@@ -212,18 +225,17 @@ class RoadLines:
     def heading_at(self, line, s) -> np.ndarray:
         """Heading of the line at arc length s (rad, mathematical convention, unwrapped)."""
         g, f, _ = self._locate(line, s)
-        return self.H[g] + f * (self.H[g + 1] - self.H[g])
+        return self.H[g] + f * self.DH[g]
 
     def curvature_at(self, line, s) -> np.ndarray:
         """Signed curvature at s (1/m, positive for a left turn)."""
         g, f, extra = self._locate(line, s)
-        k = np.where(f < 0.5, self.K[g], self.K[g + 1])
-        return np.where(extra != 0.0, 0.0, k)
+        return np.where(f < 0.5, self.K[g], self.K2[g]) * (extra == 0.0)
 
     def width_at(self, line, s) -> np.ndarray:
         """Lane width at s (m)."""
         g, f, _ = self._locate(line, s)
-        return self.W[g] + f * (self.W[g + 1] - self.W[g])
+        return self.W[g] + f * self.DW[g]
 
     def point_at(self, line, s, d=0.0):
         """World point at Frenet coordinates (s, d).
@@ -275,14 +287,19 @@ class RoadLines:
             s0 = np.broadcast_to(np.asarray(s_hint, float), x.shape)
         else:
             s0 = self._window_search(line, x, y, np.broadcast_to(np.asarray(s_hint, float), x.shape), window_m)
-        s, d, resid = self._newton(line, x, y, s0, iterations=1 if hint_is_close else 2)
         if hint_is_close:
-            bad = np.abs(resid) > 1e-4
+            # one Newton step from a close hint: the error left in s is second order in
+            # the correction (< 0.1 mm for corrections under TRACK_TOLERANCE_M)
+            s, d, resid, k = self._newton(line, x, y, s0, iterations=0)
+            s = s + resid / np.maximum(1.0 - k * d, 0.2)
+            bad = np.abs(resid) > TRACK_TOLERANCE_M
             if bad.any():
                 sb = self._window_search(line[bad], x[bad], y[bad], s0[bad], window_m)
-                s_b, d_b, _ = self._newton(line[bad], x[bad], y[bad], sb)
+                s_b, d_b, _, _ = self._newton(line[bad], x[bad], y[bad], sb)
                 s, d = s.copy(), d.copy()
                 s[bad], d[bad] = s_b, d_b
+            return s, d
+        s, d, _, _ = self._newton(line, x, y, s0, iterations=2)
         return s, d
 
     def _newton(self, line, x, y, s, iterations: int = 2):
@@ -295,7 +312,7 @@ class RoadLines:
             d = ry * c - rx * sn
             along = rx * c + ry * sn
             if it == iterations:
-                return s, d, along
+                return s, d, along, k
             s = s + along / np.maximum(1.0 - k * d, 0.2)
 
     def _window_search(self, line, x, y, s_hint, window_m):

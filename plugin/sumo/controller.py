@@ -53,8 +53,8 @@ _LCA_TRACI = 512
 class Event:
     time_s: float
     vehicle: str
-    kind: str      # attach, handback, retake, arrived, lane_change
-    reason: str = ""
+    kind: str      # attach, handback, retake, arrived, late, lane_change
+    reason: str = ""   # handback: why; lane_change: "left in 6.0 s", "right in 4.2 s", "by SUMO"
 
 
 def _api_module(api):
@@ -533,14 +533,15 @@ class NLKController(_Base):
             self._urgent[i] = strategic
         if start_idx:
             idx = np.array(start_idx)
-            for i, ch in zip(start_idx, start_chain):
+            for i, ch, dur in zip(start_idx, start_chain, start_dur):
                 old = self._chain[i]
                 self._base[i] += old.starts[old.pos.get(lanes[i], self._j[i])]
                 self._chain[i] = ch
                 self._j[i] = 0
                 self._changing[i] = True
                 self._intent_since[i] = np.nan
-                self.events.append(Event(t, self.ids[i], "lane_change", "left" if self._lc_dir[i] > 0 else "right"))
+                self.events.append(Event(t, self.ids[i], "lane_change",
+                                         f"{'left' if self._lc_dir[i] > 0 else 'right'} in {dur:.1f} s"))
             durs = np.array(start_dur)
             lines_new = np.array([c.line for c in start_chain])
             for d in np.unique(durs):      # Fleet.change_line takes one duration per call
