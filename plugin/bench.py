@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -38,11 +39,20 @@ def run(quick: bool = False, out=print) -> dict:
         results[n] = rate
         out(f"  {n:5d} vehicles: {rate:12.4g} vehicle-steps/s  ({dt / steps * 1e6:8.1f} us per step)")
     if not quick:
+        cpu0 = time.process_time()
         res = simulate(road, [profs[0]], 75 * MPH, seed=1)
+        cpu = time.process_time() - cpu0
         results["whole_road_wall_s"] = res.wall_time_s
+        results["whole_road_cpu_s"] = cpu
         sim_time = res.steps * 0.01
-        out(f"  one vehicle, whole {road.length_m / 1000:.1f} km at 75 mph: {res.wall_time_s:.2f} s wall for "
-            f"{sim_time:.0f} s simulated ({sim_time / res.wall_time_s:.0f}x real time)")
+        out(f"  one vehicle, whole {road.length_m / 1000:.1f} km at 75 mph: {res.wall_time_s:.2f} s wall "
+            f"({cpu:.2f} s CPU incl. writing the log columns) for {sim_time:.0f} s simulated "
+            f"({sim_time / res.wall_time_s:.0f}x real time)")
+    try:
+        load = os.getloadavg()[0]
+        out(f"  load average during the run: {load:.2f} on {os.cpu_count()} cores (other work slows these figures)")
+    except OSError:  # pragma: no cover
+        pass
     out(f"  floors: >= 1e6 vehicle-steps/s at 1000 vehicles (measured {results[1000]:.3g}); "
         "whole road < 4 s wall")
     return results
