@@ -207,9 +207,9 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     far_s = wt * t_s + (1.0 - wt) * v_s
 
     # linear far angle: eq. 29 at the tangent point, Dfar / R_v, R_v the vehicle radius
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r_v = np.where(np.abs(k_t) > 0, 1.0 / np.abs(k_t) - side * d, np.inf)
-    far_lin_t = side * t_range / r_v - dpsi
+    # eq. 29: Dfar / R_v with R_v = 1/|kappa_t| - side d, i.e. Dfar |kappa_t| / (1 - side d |kappa_t|)
+    ak = np.abs(k_t)
+    far_lin_t = side * t_range * ak / (1.0 - side * d * ak) - dpsi
     far_lin = wt * far_lin_t + (1.0 - wt) * far_lin_v
     return Angles(s, d, dpsi, kap, near, far, near_lin, far_lin, far_dist, wt, side, far_s,
                   qx[:, 1], qy[:, 1], fx, fy, qx[:, 0], qy[:, 0], h)
