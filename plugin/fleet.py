@@ -189,17 +189,18 @@ class Fleet:
                                  - self.feedforward)
         self.step_count = 0
 
-    def change_line(self, idx, new_line_ids, duration_s: float = 6.0) -> None:
+    def change_line(self, idx, new_line_ids, duration_s: float = 6.0, s_hint=None) -> None:
         """Switch vehicles to other lines (a lane change) and steer over smoothly.
 
         The offset relative to the new line is carried into the preferred path and removed
         over ``duration_s``, so the driver steers across as a person would instead of
-        jumping to the new lane centre.
+        jumping to the new lane centre. ``s_hint`` (m on the new lines), when known, saves
+        the global search for the vehicles' positions.
         """
         idx = np.atleast_1d(np.asarray(idx, int))
         self.line[idx] = np.asarray(new_line_ids, int)
         x, y = self.vehicle.x_m[idx], self.vehicle.y_m[idx]
-        s, d = self.lines.project(self.line[idx], x, y)
+        s, d = self.lines.project(self.line[idx], x, y, s_hint=s_hint)
         self.s_m[idx], self.d_m[idx] = s, d
         self._assign_paths(idx)
         # the offset to remove, as a function of distance along the new line (so the

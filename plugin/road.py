@@ -158,7 +158,9 @@ class RoadLines:
         self.K2[:-1] = self.K[1:]
         self._n2 = self.count - 2
         self._inv_ds = 1.0 / self.spacing_m
-        self._trees = [None] * len(parts)
+        # keep the search trees of lines that were already there (a line never changes)
+        old = getattr(self, "_trees", [])
+        self._trees = (old + [None] * len(parts))[:len(parts)]
 
     def __len__(self) -> int:
         return len(self._parts)
