@@ -1120,7 +1120,9 @@ class LogWriter:
     The header is written when the writer opens; rows are buffered and written in whole
     lines with one ``write`` call per flush, so a process killed at any moment (even by
     SIGKILL) leaves a CSV that :func:`read_log` accepts with every flushed row (if at
-    least 2 s were flushed). The data are fsync'ed at most once per ``fsync_every_s``
+    least 2 s were flushed). By default a flush happens once 1000 rows or 1 s of log
+    time are pending, so a killed run loses at most about the last second of each log,
+    however fast it simulates. The data are fsync'ed at most once per ``fsync_every_s``
     and at :meth:`close`.
 
     Parameters
@@ -1134,6 +1136,12 @@ class LogWriter:
         Sidecar metadata, written atomically to ``NAME.meta.json`` at open.
     flush_every_rows : int, optional
         Write buffered rows to the file once this many are pending (default 1000).
+    flush_every_s : float, optional
+        Also write buffered rows once they span this much *log* time (``time_s`` of the
+        last pending row minus the last row written, s), so a run killed at any moment
+        loses at most about this much of every log however fast it runs. Default 1.0 when
+        ``flush_every_rows`` is not given either; giving only ``flush_every_rows`` flushes
+        by row count alone. ``None`` with an explicit ``flush_every_rows`` disables it.
     fsync_every_s : float, optional
         Least time between two fsyncs, s (default 1.0).
 
@@ -1153,8 +1161,8 @@ class LogWriter:
     """
 
     def __init__(self, path: str | os.PathLike, columns: Iterable[str],
-                 meta: Mapping[str, Any] | None = None, flush_every_rows: int = 1000,
-                 fsync_every_s: float = 1.0):
+                 meta: Mapping[str, Any] | None = None, flush_every_rows: int | None = None,
+                 fsync_every_s: float = 1.0, flush_every_s: float | None = None):
         self.path = Path(path)
         self._fd: int | None = None
         self._lock_held = False
@@ -1164,7 +1172,14 @@ class LogWriter:
         self._last_time: float | None = None
         self._last_fsync = _time.monotonic()
         self._fsync_every_s = float(fsync_every_s)
+        if flush_every_rows is None:
+            flush_every_rows = 1000
+            if flush_every_s is None:
+                flush_every_s = 1.0
         self.flush_every_rows = max(1, int(flush_every_rows))
+        self.flush_every_s = None if flush_every_s is None else float(flush_every_s)
+        self._written_time: float | None = None   # time_s of the last row in the file
+        self._first_pending_time: float | None = None
         name = self.path.name
         if not name.lower().endswith(".csv"):
             raise LogFormatError(f"{name}: LogWriter writes plain CSV only; name the file "
@@ -1317,10 +1332,16 @@ class LogWriter:
         except Exception as e:  # noqa: BLE001
             raise ctx.error(f"cannot encode the block: {_one_line(e, 150)}") from None
         self._pending.append(body)
+        if self._first_pending_time is None:
+            self._first_pending_time = float(t[0])
         self._pending_rows += n
         self._last_time = float(t[-1])
         if self._pending_rows >= self.flush_every_rows:
             self.flush()
+        elif self.flush_every_s is not None:
+            since = self._written_time if self._written_time is not None else self._first_pending_time
+            if self._last_time - since >= self.flush_every_s - 1e-9:
+                self.flush()
 
     def flush(self, fsync: bool = False) -> None:
         """Write every pending row to the file (one write of whole lines).
@@ -1338,6 +1359,8 @@ class LogWriter:
             self.rows_written += self._pending_rows
             self._pending.clear()
             self._pending_rows = 0
+            self._written_time = self._last_time
+            self._first_pending_time = None
         now = _time.monotonic()
         if fsync or now - self._last_fsync >= self._fsync_every_s:
             os.fsync(self._fd)

@@ -25,6 +25,7 @@ that the human's own deterministic part reaches against its noisy recording.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,7 +43,7 @@ MPH = 0.44704
 class HumanTraits:
     """What the reference human adds to its profile."""
 
-    inattention_per_min: float = 1.5
+    inattention_per_min: float = 0.25
     inattention_min_s: float = 0.5
     inattention_max_s: float = 2.0
     perception_noise_rad: float = 0.002
@@ -72,57 +73,88 @@ class ReferenceHuman:
         drv = d.replace(reaction_delay_s=min(d.reaction_delay_s + tr.extra_delay_s, 1.0),
                         neuromuscular_lag_s=min(d.neuromuscular_lag_s + tr.extra_lag_s, 1.0))
         self.profile = dataclasses.replace(self.base, driver=drv)
-        v0 = self.base.vehicle()
+        v0 = VehicleParams()
         self.vehicle = v0.replace(mass_kg=v0.mass_kg * tr.mass_factor,
                                   yaw_inertia_kgm2=v0.yaw_inertia_kgm2 * tr.inertia_factor,
                                   cornering_stiffness_front_npr=v0.cornering_stiffness_front_npr * tr.stiffness_factor,
                                   cornering_stiffness_rear_npr=v0.cornering_stiffness_rear_npr * tr.stiffness_factor)
 
+    @classmethod
+    def from_meta(cls, meta) -> "ReferenceHuman | None":
+        """The reference human that recorded a synthetic log, from its sidecar
+        (``"reference_human": {"profile", "traits"}``, written by :func:`sidecar`), or None."""
+        rh = meta.get("reference_human") if isinstance(meta, dict) else None
+        if not isinstance(rh, dict) or "profile" not in rh:
+            return None
+        try:
+            names = {f.name for f in dataclasses.fields(HumanTraits)}
+            tr = HumanTraits(**{k: float(v) for k, v in (rh.get("traits") or {}).items() if k in names})
+            return cls(rh["profile"], tr)
+        except Exception:  # noqa: BLE001 - a foreign or edited sidecar: no ceiling then
+            return None
+
     def noise_free_profile(self) -> Profile:
-        """The human's deterministic part (no motor noise)."""
-        return dataclasses.replace(self.profile, driver=self.profile.driver.replace(noise_std_deg=0.0))
+        """The human's deterministic part: no motor noise and no aim-point wander (same
+        delay, lag and vehicle)."""
+        return dataclasses.replace(self.profile, driver=self.profile.driver.replace(noise_std_deg=0.0,
+                                                                                   wander_std_m=0.0))
 
     def stepper(self, n: int, steps: int, seed: int, noisy: bool = True):
-        """A ``step(fleet, v, k)`` adding perception noise and inattention (if ``noisy``)."""
+        """A ``step(fleet, v, k)`` adding perception noise and inattention (if ``noisy``).
+
+        Uses the fleet's hooks (:attr:`Fleet.perception_noise_rad`, :attr:`Fleet.inattentive`),
+        set before every ``fleet.step``. ``step.episodes`` lists the inattention episodes
+        that happened as ``(vehicle, step, length in steps)``.
+        """
         tr = self.traits
         rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 7])
         dt = 0.01
-        frozen = np.zeros((steps + 1, n), bool)
+        # planned episode start times and durations (Poisson); an episode waits until the
+        # road ahead is as curved as the road here (drivers glance away when the demand is
+        # low: on straights and in the steady part of curves, not entering or leaving a bend)
+        episodes = []
         if noisy and tr.inattention_per_min > 0:
             for i in range(n):
-                tcur = rng.exponential(60.0 / tr.inattention_per_min)
+                tcur, ev = rng.exponential(60.0 / tr.inattention_per_min), []
                 while tcur < steps * dt:
                     dur = rng.uniform(tr.inattention_min_s, tr.inattention_max_s)
-                    a, b = int(tcur / dt), min(int((tcur + dur) / dt), steps)
-                    frozen[a:b + 1, i] = True
+                    ev.append((int(tcur / dt), int(dur / dt)))
                     tcur += dur + rng.exponential(60.0 / tr.inattention_per_min)
-        state = {"pn": np.zeros((2, n))}
-        alpha = np.exp(-1.0 / (20.0 * tr.perception_time_s))  # per 20 Hz perception sample
+                episodes.append(ev)
+        else:
+            episodes = [[] for _ in range(n)]
+        nxt = np.zeros(n, int)
+        until = np.full(n, -1)
+        due = np.array([ev[0][0] if ev else np.iinfo(np.int64).max for ev in episodes], np.int64)
+        frozen_log = []
+        pn = np.zeros((n, 2))
+        alpha = np.exp(-dt / tr.perception_time_s)
+        pstd = tr.perception_noise_rad if noisy else 0.0
+        if pstd > 0:
+            pn[:] = pstd * rng.standard_normal((n, 2))
 
         def step(fleet: Fleet, v, k: int) -> None:
-            fleet._speed = v
-            if fleet.step_count % int(fleet.perception_every[0]) == 0:
-                fleet._perceive(fleet._all, v)
-                if noisy and tr.perception_noise_rad > 0:
-                    pn = state["pn"]
-                    pn[:] = alpha * pn + np.sqrt(1 - alpha * alpha) * tr.perception_noise_rad * rng.standard_normal(pn.shape)
-                    fleet.e_near = fleet.e_near + pn[0]
-                    fleet.e_far = fleet.e_far + pn[1]
-            fleet._update_extra()
-            drv = fleet.driver
-            fz = frozen[min(k, steps)]
-            if fz.any():
-                held, integ = drv.delta_f.copy(), drv.integral.copy()
-            delta = drv.step(fleet.e_near, fleet.e_far)
-            if fz.any():
-                drv.delta_f = np.where(fz, held, drv.delta_f)
-                drv.integral = np.where(fz, integ, drv.integral)
-                delta = drv.delta_f
-            fleet.vehicle.step(delta, v)
-            fleet.s_m = fleet.s_m + v * fleet.dt_s
-            fleet.step_count += 1
+            if pstd > 0:
+                pn[:] = alpha * pn + math.sqrt(1 - alpha * alpha) * pstd * rng.standard_normal((n, 2))
+                fleet.perception_noise_rad = pn.copy()
+            if noisy and (due <= k).any():
+                va = np.broadcast_to(np.asarray(v, float), (n,))
+                for i in np.flatnonzero((due <= k) & (until < k)):
+                    ev = episodes[i]
+                    line = fleet.line[i:i + 1]
+                    s_here = fleet.s_m[i:i + 1]
+                    k0 = fleet.lines.curvature_at(line, s_here)[0]
+                    k1 = fleet.lines.curvature_at(line, s_here + 2.5 * va[i])[0]
+                    if abs(k0 - k1) < 2e-4:
+                        until[i] = k + ev[nxt[i]][1]
+                        frozen_log.append((int(i), int(k), int(ev[nxt[i]][1])))
+                        nxt[i] += 1
+                        due[i] = ev[nxt[i]][0] if nxt[i] < len(ev) else np.iinfo(np.int64).max
+            if noisy:
+                fleet.inattentive = until >= k
+            fleet.step(v)
 
-        step.frozen = frozen
+        step.episodes = frozen_log
         return step
 
 
@@ -159,17 +191,13 @@ def record(humans, points, speeds_mps, seed: int = 0, lane_width_m: float = 4.0,
     steps = int(np.ceil((end - start_s) / vmin / dt))
     trace = np.column_stack([speed_trace(v, steps * dt, h.traits.speed_wander_mps, seed + 31 * i)
                              for i, (h, v) in enumerate(zip(humans, speeds_mps))])
-    fleet = Fleet(road.lines, [h.profile for h in humans], [road.id] * n, keys=[f"human{i}" for i in range(n)],
-                  seed=seed, dt_s=dt)
-    # each human drives its own vehicle
-    from nlk.plugin.vehicle import VehicleFleet
-
-    fleet.vehicle_params = [h.vehicle for h in humans]
-    fleet.vehicle = VehicleFleet(fleet.vehicle_params, n, dt)
-    fleet.place(start_s, 0.0, 0.0, trace[0])
-    step = humans[0].stepper(n, steps, seed, noisy) if n else None
     if n and any(h.traits != humans[0].traits for h in humans):
         raise ValueError("record: humans of one call must share their traits")
+    # the humans drive their own (slightly different) vehicle, which their anticipation knows
+    fleet = Fleet(road.lines, [h.profile for h in humans], [road.id] * n, keys=[f"human{i}" for i in range(n)],
+                  vehicle=humans[0].vehicle if n else None, seed=seed, dt_s=dt)
+    fleet.place(start_s, 0.0, 0.0, trace[0])
+    step = humans[0].stepper(n, steps, seed, noisy) if n else None
     names = ("x", "y", "yaw", "sw", "r", "s", "v")
     buf = {k: np.empty((steps + 1, n)) for k in names}
     done = np.full(n, steps + 1)
@@ -207,6 +235,8 @@ def sidecar(human: ReferenceHuman, speed_class_mph: float, seed: int, driver: st
             "speed_class_mph": speed_class_mph, "lane_width_m": 4.0,
             "vehicle": {"steering_ratio": float(human.vehicle.steering_ratio)},
             "source": "synthetic",
+            "reference_human": {"profile": human.base.name, "seed": int(seed),
+                                "traits": dataclasses.asdict(human.traits)},
             "notes": (f"nlk.calibration.reference_human, profile {human.base.name}, seed {seed}: "
                       f"{dataclasses.asdict(human.traits)}")}
 

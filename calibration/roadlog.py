@@ -72,12 +72,19 @@ def load_columns(path, columns=GEOMETRY_COLUMNS, optional=OPTIONAL_GEOMETRY_COLU
         else:
             import pandas as pd
 
-            head = pd.read_csv(p, nrows=0, compression="gzip" if name.endswith(".gz") else None)
+            comp = "gzip" if name.endswith(".gz") else None
+            head = pd.read_csv(p, nrows=0, compression=comp)
             use = [c for c in want if c in head.columns]
-            df = pd.read_csv(p, usecols=use, dtype={c: "float64" for c in use},
-                             compression="gzip" if name.endswith(".gz") else None, engine="c")
-            cols = {c: df[c].to_numpy() for c in use}
-            del df
+            # in chunks: the peak is the needed columns plus one chunk, never the whole table
+            parts = {c: [] for c in use}
+            for df in pd.read_csv(p, usecols=use, dtype={c: "float64" for c in use}, compression=comp,
+                                  engine="c", chunksize=250_000):
+                for c in use:
+                    parts[c].append(df[c].to_numpy())
+                del df
+            cols = {}
+            for c in use:
+                cols[c] = np.concatenate(parts.pop(c)) if parts[c] else np.zeros(0)
         missing = [c for c in columns if c not in cols]
         if missing:
             raise ValueError(missing)
@@ -206,7 +213,7 @@ class LogGeometry:
 
 def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s: float = FAR_PREVIEW_S,
                    min_spacing_m: float = 1.0, margin_s: float = 5.0, min_segment_s: float = 10.0,
-                   chunk: int = 200_000) -> LogGeometry:
+                   chunk: int = 20_000, full: bool = True, columns=None) -> LogGeometry:
     """Geometry of a log from its own reference points.
 
     Parameters
@@ -220,8 +227,20 @@ def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s:
         Time kept out of every segment on both sides of a lane change (s).
     min_segment_s : float
         Shorter segments are dropped (s).
+    chunk : int
+        Samples per perception call (bounds the temporary memory).
+    full : bool
+        Also keep the linear angles, far distance and tangent weight per sample (the
+        calibration needs them, the analysis does not: ``full=False`` leaves them None).
+    columns : sequence of str, optional
+        Optional columns to read from a file (default all of
+        :data:`OPTIONAL_GEOMETRY_COLUMNS`).
     """
-    cols, meta, name = columns_of(log)
+    if columns is not None and isinstance(log, (str, Path)):
+        cols, meta = load_columns(log, optional=tuple(columns))
+        name = Path(log).name
+    else:
+        cols, meta, name = columns_of(log)
     n = len(cols["time_s"])
     t = cols["time_s"]
     rate = float(1.0 / np.median(np.diff(t)))
@@ -232,7 +251,8 @@ def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s:
     segments = []
     seg_id = np.full(n, -1, np.int32)
     nan = lambda: np.full(n, np.nan)  # noqa: E731
-    out = {k: nan() for k in ("s", "d", "dpsi", "kappa", "near", "far", "near_lin", "far_lin", "fd", "tw")}
+    keys = ("s", "d", "dpsi", "kappa", "near", "far") + (("near_lin", "far_lin", "fd", "tw") if full else ())
+    out = {k: nan() for k in keys}
     width_all = cols.get("lane_width_m")
     default_w = float(meta.get("lane_width_m", 4.0)) if isinstance(meta, Mapping) else 4.0
     for k in range(len(bounds) - 1):
@@ -262,8 +282,10 @@ def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s:
             sl = slice(c0, c1)
             out["s"][sl], out["d"][sl], out["dpsi"][sl], out["kappa"][sl] = ang.s_m, ang.d_m, ang.dpsi_rad, ang.kappa
             out["near"][sl], out["far"][sl] = ang.near_rad, ang.far_rad
-            out["near_lin"][sl], out["far_lin"][sl] = ang.near_lin_rad, ang.far_lin_rad
-            out["fd"][sl], out["tw"][sl] = ang.far_distance_m, ang.tangent_weight
+            if full:
+                out["near_lin"][sl], out["far_lin"][sl] = ang.near_lin_rad, ang.far_lin_rad
+                out["fd"][sl], out["tw"][sl] = ang.far_distance_m, ang.tangent_weight
+            del ang
         g = lines.grid(seg.line)
         s_lo, s_hi = np.nanmin(out["s"][a:b]), np.nanmax(out["s"][a:b])
         for c in find_curves(g["s"], g["k"]):
@@ -280,8 +302,8 @@ def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s:
             seg.curves.append(c)
     return LogGeometry(name=name, meta=dict(meta or {}), rate_hz=rate, cols=cols, lines=lines, segments=segments,
                        segment=seg_id, s=out["s"], d=out["d"], dpsi=out["dpsi"], kappa=out["kappa"],
-                       near=out["near"], far=out["far"], near_lin=out["near_lin"], far_lin=out["far_lin"],
-                       far_distance=out["fd"], tangent_weight=out["tw"], lane_change_rows=lc,
+                       near=out["near"], far=out["far"], near_lin=out.get("near_lin"), far_lin=out.get("far_lin"),
+                       far_distance=out.get("fd"), tangent_weight=out.get("tw"), lane_change_rows=lc,
                        near_distance_m=near_distance_m, far_preview_s=far_preview_s)
 
 

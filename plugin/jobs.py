@@ -81,8 +81,7 @@ def simulate_to_log(profile_spec, output, speed_mph: float = 75.0, seed: int = 0
         columns = simulate_like(profile, rec, seed=seed)
         meta = log_meta(profile, rec.meta.get("speed_class_mph"), notes=f"simulated like {Path(like).name}")
     else:
-        if not speed_mph > 0:
-            raise NLKError(f"--speed-mph must be positive, got {speed_mph}")
+        _check_speed(speed_mph)
         road = highway_road(lane_index)
         cb = text_progress(f"simulate {profile.name}") if progress else None
         res = simulate(road, [profile], speed_mph * MPH, seed=seed, lane_index=lane_index, progress=cb)
@@ -90,6 +89,13 @@ def simulate_to_log(profile_spec, output, speed_mph: float = 75.0, seed: int = 0
         meta = log_meta(profile, speed_mph)
     write_log(out, columns, meta)
     return out
+
+
+def _check_speed(speed_mph) -> None:
+    from nlk.plugin.errors import NLKError
+
+    if not (np.isfinite(speed_mph) and 1.0 <= speed_mph <= 200.0):
+        raise NLKError(f"--speed-mph must be positive, got {speed_mph} (give 1 to 200 mph)")
 
 
 def run_demo(out_dir, speed_mph: float = 75.0, seed: int = 0) -> dict:
@@ -103,6 +109,7 @@ def run_demo(out_dir, speed_mph: float = 75.0, seed: int = 0) -> dict:
     from nlk.calibration.metrics import summarize
     from nlk.networks import build_test_highway
 
+    _check_speed(speed_mph)
     folder = Path(out_dir)
     folder.mkdir(parents=True, exist_ok=True)
     paths = build_test_highway(folder / "network")

@@ -21,7 +21,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--ego-share", type=float, default=0.0, metavar="FRACTION",
                    help="steer this fraction of the other vehicles too")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: a new temporary folder)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress display (on a terminal: a bar redrawn at most every 0.5 s; "
+                        "otherwise: a line per 10 %% of the run)")
     p.set_defaults(func=run)
 
 
@@ -34,5 +36,6 @@ def run(args) -> int:
     res = scenario.run(args.scenario, args.profiles, args.speed_mph, args.seed, args.duration, args.step_length,
                        args.traci, args.gui, args.ego, args.ego_share, args.out, progress=not args.no_progress)
     scenario.print_summary(res["rows"])
-    print(f"nlk run: wrote {len(res['logs'])} log(s), summary.csv and {len(res['figures'])} figure(s) to {res['out']}")
+    print(f"nlk run: wrote {len(res['logs'])} log(s), summary.csv and {len(res['figures'])} figure(s) to {res['out']}"
+          f" (SUMO's warnings: sumo-warnings.log; collisions: {res['collisions']})")
     return 0

@@ -72,8 +72,12 @@ def measure(api_name: str = "libsumo", nlk: bool = True, n: int = 200, step_s: f
         import libsumo as api
         api.start(["sumo"] + args)
     else:
+        import contextlib
+        import io
+
         import traci as api
-        api.start([_sumo_binary()] + args)
+        with contextlib.redirect_stdout(io.StringIO()):     # traci prints "Retrying in 1 seconds"
+            api.start([_sumo_binary()] + args)
     ctrl = lid = None
     try:
         _add_demand(api, n)

@@ -11,10 +11,18 @@ offset, heading error, yaw rate and sideslip. Each SUMO step (as a step listener
 3. step the Fleet at its internal 100 Hz for ``step_length / 0.01`` sub-steps at SUMO's speed;
 4. re-anchor: shift each model vehicle along its line so its front bumper sits at SUMO's
    lane position (keeping lateral offset and heading error);
-5. lane changes SUMO wants (its lane-change model runs with its own execution switched off)
-   are driven by the NLK driver (:meth:`Fleet.change_line`); the SUMO lane is switched
-   (``moveTo``) when the vehicle's front crosses into the new lane;
+5. lane changes SUMO wants (its lane-change model runs with its own execution switched off;
+   its wishes are read at ``intent_hz`` per vehicle) are driven by the NLK driver
+   (:meth:`Fleet.change_line`): tactical wishes after they persist 0.3 s, strategic ones (the
+   route needs another lane) at once, over ``lane_change_s`` or less when the distance left
+   on the lane demands it; with no room for a change of ``min_lane_change_s`` the vehicle is
+   handed to SUMO's own lane-change model (one warning) and taken back on its route's lane.
+   The SUMO lane is switched (``moveTo``) when the vehicle's front crosses into the new lane;
 6. write the lateral offset of the front bumper with ``setLateralLanePosition``.
+
+Lane lines are continued with :meth:`Fleet.switch_line` (same lane, a line reaching further);
+each line carries the drivable room beside the lane (same-direction neighbour lanes, see
+:meth:`LaneNetwork.clearances`), so preferred paths cut across a lane line only into a lane.
 
 All per-vehicle model work is array code; the only Python loops are the thin loops over
 SUMO getters/setters that libsumo requires.
@@ -47,6 +55,9 @@ _LCA_STRATEGIC = 8
 _LCA_REASONS = 8 | 16 | 32 | 64  # strategic, cooperative, speed gain, keep right
 _LCA_BLOCKED = 268459520
 _LCA_TRACI = 512
+# per-ego arrays of the controller, parallel to the fleet
+_PER_EGO = ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_urgent", "_cooldown", "_intent_since",
+            "speed_mps", "_sline", "_sstart", "_sfac", "_jlo", "_jhi", "_written")
 
 
 @dataclass
@@ -103,13 +114,16 @@ class NLKController(_Base):
         SUMO's own lane-change model (one warning) and taken back on a lane of its route.
     intent_hz : float
         How often each ego's lane-change wishes are read from SUMO (Hz, staggered over the egos).
+    lateral_tolerance_m : float, optional
+        Write the lateral offset to SUMO only when it changed by at least this much (m);
+        default 0 with libsumo (every step), 0.01 with TraCI (each write is a round trip).
     recorder : object, optional
         Receives 100 Hz log blocks (see :class:`nlk.plugin.sumo.recorder.LogRecorder`).
     """
 
     def __init__(self, api=None, egos=None, profiles=("balanced",), ego_share: float = 0.0,
                  use_params: bool = True, seed: int = 0, lane_change_s: float = 6.0,
-                 min_lane_change_s: float = 3.0, intent_hz: float = 4.0,
+                 min_lane_change_s: float = 3.0, intent_hz: float = 4.0, lateral_tolerance_m=None,
                  stop_speed_mps: float = 0.5, resume_speed_mps: float = 3.0, recorder=None,
                  dt_s: float = 0.01) -> None:
         self.api = _api_module(api)
@@ -128,6 +142,9 @@ class NLKController(_Base):
         self.lane_change_s = float(lane_change_s)
         self.min_lane_change_s = float(min_lane_change_s)
         self.intent_hz = float(intent_hz)
+        if lateral_tolerance_m is None:
+            lateral_tolerance_m = 0.0 if getattr(self.api, "__name__", "") == "libsumo" else 0.01
+        self.lateral_tolerance_m = float(lateral_tolerance_m)
         self._intent_every = 1
         self._persist_s = 0.3
         self.stop_speed = float(stop_speed_mps)
@@ -159,6 +176,13 @@ class NLKController(_Base):
         self._cooldown = np.zeros(0)
         self._intent_since = np.full(0, np.nan)
         self.speed_mps = np.zeros(0)   # SUMO speed of each ego over the current step (m/s)
+        self._slane: list = []       # SUMO lane id at the last read
+        self._sline = np.zeros(0, int)   # line, start and length factor of that lane in _schain
+        self._sstart = np.zeros(0)
+        self._sfac = np.zeros(0)
+        self._jlo = np.zeros(0)          # arc-length range of lane _j on the model's line
+        self._jhi = np.zeros(0)
+        self._written = np.zeros(0)      # lateral offset last written to SUMO (m)
         self._requests: dict = {}
         self._moved: list = []
         self.last = {}
@@ -254,7 +278,7 @@ class NLKController(_Base):
             departed, arrived, teleport = r.get(_VAR_DEPARTED, ()), r.get(_VAR_ARRIVED, ()), r.get(_VAR_TELEPORT_START, ())
         self.counters["steps"] += 1
         # --- leaving egos
-        if self._n:
+        if self._n and (arrived or teleport):
             idx = {v: i for i, v in enumerate(self.ids)}
             gone = []
             for v in arrived:
@@ -289,19 +313,34 @@ class NLKController(_Base):
     def _read(self, ids):
         """Lane id, lane position and speed of ``ids`` (subscription results)."""
         res = self.api.vehicle.getAllSubscriptionResults()
-        lanes, pos, spd, missing = [], [], [], []
-        for i, v in enumerate(ids):
-            r = res.get(v)
-            if r is None:
-                missing.append(i)
-                lanes.append("")
-                pos.append(0.0)
-                spd.append(0.0)
-            else:
-                lanes.append(r[_VAR_LANE_ID])
-                pos.append(r[_VAR_LANEPOSITION])
-                spd.append(r[_VAR_SPEED])
-        return lanes, np.array(pos, float), np.array(spd, float), missing
+        rs = [res.get(v) for v in ids]
+        missing = [i for i, r in enumerate(rs) if r is None]
+        if missing:
+            empty = {_VAR_LANE_ID: "", _VAR_LANEPOSITION: 0.0, _VAR_SPEED: 0.0}
+            rs = [empty if r is None else r for r in rs]
+        n = len(rs)
+        lanes = [r[_VAR_LANE_ID] for r in rs]
+        pos = np.fromiter((r[_VAR_LANEPOSITION] for r in rs), float, n)
+        spd = np.fromiter((r[_VAR_SPEED] for r in rs), float, n)
+        return lanes, pos, spd, missing
+
+    def _hand_back_sick(self, sick, lanes, pos, v, t):
+        """Hand back egos whose model state is not finite or not sane; returns the kept rows."""
+        bad = np.flatnonzero(sick).tolist()
+        self._handback(bad, ["model state not finite or not sane (a fault in the model)"] * len(bad), t)
+        keep = np.flatnonzero(~sick)
+        return [lanes[i] for i in keep], pos[keep], v[keep]
+
+    def _sync_s(self, i: int) -> None:
+        """Cache the line, start and length factor of ego i's SUMO lane (after _schain/_sj change)."""
+        ch, j = self._schain[i], self._sj[i]
+        self._sline[i], self._sstart[i], self._sfac[i] = ch.line, ch.starts[j], ch.factors[j]
+
+    def _sync_j(self, i: int) -> None:
+        """Cache the arc-length range of the lane ego i's model is on (after _chain/_j change)."""
+        ch, j = self._chain[i], self._j[i]
+        self._jlo[i] = ch.starts[j] if j > 0 else -np.inf
+        self._jhi[i] = ch.starts[j + 1] if j + 1 < len(ch.starts) else np.inf
 
     def _advance(self, t: float) -> None:
         api, fleet, lines = self.api, self.fleet, self.lines
@@ -314,14 +353,22 @@ class NLKController(_Base):
             lanes = [lanes[i] for i in keep]
             pos, v = pos[keep], v[keep]
             fleet = self.fleet
-        bad = [i for i in range(self._n) if v[i] < self.stop_speed]
-        if bad:
+        slow = v < self.stop_speed
+        if slow.any():
+            bad = np.flatnonzero(slow).tolist()
             self._handback(bad, [f"stopped (speed {v[i]:.2f} m/s)" for i in bad], t)
             if not self._n:
                 return
-            keep = np.setdiff1d(np.arange(len(lanes)), bad)
+            keep = np.flatnonzero(~slow)
             lanes = [lanes[i] for i in keep]
             pos, v = pos[keep], v[keep]
+            fleet = self.fleet
+        # 0) a model state that is not finite or not sane (a fault) is never stepped or placed
+        sick = ~fleet.healthy()
+        if sick.any():
+            lanes, pos, v = self._hand_back_sick(sick, lanes, pos, v, t)
+            if not self._n:
+                return
             fleet = self.fleet
         # 1) 100 Hz sub-steps from the model's time to SUMO's time
         self.speed_mps = v.copy()
@@ -338,53 +385,61 @@ class NLKController(_Base):
                 rec.collect(self, t0 + (k + 1) * self.dt_s)
         self.counters["wall_core_s"] += time.perf_counter() - w0
         self.counters["substeps"] += max(nsub, 0)
-        # 2) where SUMO has the vehicles: arc length of the front on the SUMO lane's line
-        lost, lost_why = [], []
-        sj = self._sj
-        for i, ln in enumerate(lanes):
-            ch = self._schain[i]
-            j = ch.pos.get(ln, -1)
-            if j < 0:
-                # SUMO moved it to another lane: its own lane change, a TraCI request, moveTo
-                if not self._sumo_lane_change(i, ln, t):
-                    lost.append(i)
-                    lost_why.append(f"on lane {ln!r}, which its lane sequence does not contain")
-                continue
-            sj[i] = j
-        if lost:
-            self._handback(lost, lost_why, t)
+        sick = ~fleet.healthy()
+        if sick.any():
+            lanes, pos, v = self._hand_back_sick(sick, lanes, pos, v, t)
             if not self._n:
                 return
-            keep = np.setdiff1d(np.arange(len(lanes)), lost)
-            lanes = [lanes[i] for i in keep]
-            pos, v = pos[keep], v[keep]
             fleet = self.fleet
-            sj = self._sj
-        sline = np.array([c.line for c in self._schain])
-        starts = np.array([c.starts[j] for c, j in zip(self._schain, sj)])
-        facs = np.array([c.factors[j] for c, j in zip(self._schain, sj)])
-        s_sumo = starts + pos * facs
+        # 2) where SUMO has the vehicles: arc length of the front on the SUMO lane's line
+        if lanes != self._slane:
+            lost, lost_why = [], []
+            for i, (ln, old) in enumerate(zip(lanes, self._slane)):
+                if ln == old:
+                    continue
+                self._written[i] = np.nan       # on a new lane: write the offset again
+                j = self._schain[i].pos.get(ln, -1)
+                if j < 0:
+                    # SUMO moved it to another lane: its own lane change, a TraCI request, moveTo
+                    if not self._sumo_lane_change(i, ln, t):
+                        lost.append(i)
+                        lost_why.append(f"on lane {ln!r}, which its lane sequence does not contain")
+                    continue
+                self._sj[i] = j
+                self._sync_s(i)
+            self._slane = list(lanes)
+            if lost:
+                self._handback(lost, lost_why, t)
+                if not self._n:
+                    return
+                keep = np.setdiff1d(np.arange(len(lanes)), lost)
+                lanes = [lanes[i] for i in keep]
+                pos, v = pos[keep], v[keep]
+                fleet = self.fleet
+        sline = self._sline
+        s_sumo = self._sstart + pos * self._sfac
         # 3) re-anchor the model's longitudinal position to SUMO's
         veh = fleet.vehicle
         fx, fy, _ = model_to_sumo(veh.x_m, veh.y_m, veh.yaw_rad, self._f2cg)
-        s_fm, _ = lines.project(sline, fx, fy, s_hint=s_sumo, hint_is_close=True)
+        s_fm, d_front = lines.project(sline, fx, fy, s_hint=s_sumo, hint_is_close=True)
         shift = s_sumo - s_fm
         jump = ~np.isfinite(shift) | (np.abs(shift) > 5.0)
         if jump.any():
-            bad = list(np.flatnonzero(jump))
+            bad = np.flatnonzero(jump).tolist()
             self._handback(bad, [f"SUMO position {shift[i]:+.1f} m from the model's" for i in bad], t)
             if not self._n:
                 return
             keep = np.flatnonzero(~jump)
             lanes = [lanes[i] for i in keep]
-            pos, v, shift, s_sumo = pos[keep], v[keep], shift[keep], s_sumo[keep]
+            pos, v, shift, s_sumo, d_front = pos[keep], v[keep], shift[keep], s_sumo[keep], d_front[keep]
             fleet, veh = self.fleet, self.fleet.vehicle
-        mline = fleet.line
-        s_cg, d_cg = lines.project(mline, veh.x_m, veh.y_m, s_hint=fleet.s_m, hint_is_close=True)
-        s_new = s_cg + shift
-        x2, y2 = lines.point_at(mline, s_new, d_cg)
-        veh.yaw_rad = veh.yaw_rad + (lines.heading_at(mline, s_new) - lines.heading_at(mline, s_cg))
-        veh.x_m, veh.y_m = x2, y2
+        # move the model along its line by the shift (mm to cm): a translation along the
+        # line's heading and a turn by the line's curvature keep d and the heading error
+        _, _, h, k, _ = lines.frame(fleet.line, fleet.s_m)
+        veh.x_m = veh.x_m + shift * np.cos(h)
+        veh.y_m = veh.y_m + shift * np.sin(h)
+        veh.yaw_rad = veh.yaw_rad + k * shift
+        s_new = fleet.s_m + shift
         fleet.s_m = s_new
         self.last = {"shift": shift, "v": v}
         # 4) chain bookkeeping for the model line (continuations near the end of a line)
@@ -394,35 +449,40 @@ class NLKController(_Base):
         if gone:
             if not self._n:
                 return
-            s_sumo = np.delete(s_sumo, gone)
-        # 6) lateral offset of the front bumper on the SUMO lane; switch the SUMO lane at the crossing
-        self._place(t, None, s_sumo)
+            s_sumo, d_front = np.delete(s_sumo, gone), np.delete(d_front, gone)
+        # 6) lateral offset of the front bumper on the SUMO lane (the shift along the lane
+        # leaves it as projected above); switch the SUMO lane at the crossing
+        self._place(t, None, s_sumo, d_front)
 
     # ------------------------------------------------------------------ chains
     def _update_model_chains(self, s_cg) -> np.ndarray:
         """Continue lines near their end; returns the shift of each SUMO line's origin (m)."""
         soff = np.zeros(self._n)
+        moved = np.flatnonzero((s_cg >= self._jhi) | (s_cg < self._jlo))
+        if not moved.size:
+            return soff
         switch_idx, switch_line = [], []
-        for i in range(self._n):
+        for i in moved.tolist():
             ch = self._chain[i]
             j = ch.lane_at(s_cg[i])
-            if j != self._j[i]:
-                self._j[i] = j
-                if self.net.needs_continuation(ch, j):
-                    route, ri = self._route(self.ids[i], ch.lanes[j])
-                    if route is None:
-                        continue
-                    new, off = self.net.continue_chain(ch, j, route, ri)
-                    self._chain[i] = new
-                    if self._schain[i] is ch:
-                        soff[i] = off
-                        self._schain[i] = new
-                        old_lane = ch.lanes[self._sj[i]]
-                        self._sj[i] = new.pos.get(old_lane, 0)
-                    self._base[i] += off
-                    self._j[i] = new.lane_at(s_cg[i] - off)
-                    switch_idx.append(i)
-                    switch_line.append(new.line)
+            self._j[i] = j
+            self._sync_j(i)
+            if self.net.needs_continuation(ch, j):
+                route, ri = self._route(self.ids[i], ch.lanes[j])
+                if route is None:
+                    continue
+                new, off = self.net.continue_chain(ch, j, route, ri)
+                self._chain[i] = new
+                if self._schain[i] is ch:
+                    soff[i] = off
+                    self._schain[i] = new
+                    self._sj[i] = new.pos.get(ch.lanes[self._sj[i]], 0)
+                    self._sync_s(i)
+                self._base[i] += off
+                self._j[i] = new.lane_at(s_cg[i] - off)
+                self._sync_j(i)
+                switch_idx.append(i)
+                switch_line.append(new.line)
         if switch_idx:
             # same lane, a line reaching further ahead: position, offset and any lane-change
             # ramp are kept by the core
@@ -478,13 +538,19 @@ class NLKController(_Base):
         # person glances at the mirrors: reading them every step costs two calls per vehicle
         every = self._intent_every
         phase = self.counters["steps"] % every
-        for i in range(self._n):
-            if self._changing[i]:
-                continue
+        due = np.zeros(self._n, bool)
+        k0 = (every - phase) % every
+        due[k0::every] = True
+        due &= (t >= self._cooldown) & ~self._changing
+        cand = set(np.flatnonzero(due).tolist())
+        if self._requests:
+            pos_of = {v: i for i, v in enumerate(self.ids)}
+            cand |= {pos_of[v] for v in self._requests if v in pos_of and not self._changing[pos_of[v]]}
+        for i in sorted(cand):
             vid = self.ids[i]
             want = self._requests.pop(vid, 0) if self._requests else 0
             strategic = blocked = False
-            if not want and (i + phase) % every == 0 and t >= self._cooldown[i] and not lanes[i].startswith(":"):
+            if not want and due[i] and not lanes[i].startswith(":"):
                 for direction, bit in ((1, _LCA_LEFT), (-1, _LCA_RIGHT)):
                     st = V.getLaneChangeState(vid, direction)
                     s = st[1] if st[1] & _LCA_TRACI else st[0]
@@ -538,6 +604,7 @@ class NLKController(_Base):
                 self._base[i] += old.starts[old.pos.get(lanes[i], self._j[i])]
                 self._chain[i] = ch
                 self._j[i] = 0
+                self._sync_j(i)
                 self._changing[i] = True
                 self._intent_since[i] = np.nan
                 self.events.append(Event(t, self.ids[i], "lane_change",
@@ -558,6 +625,7 @@ class NLKController(_Base):
         if lane_id in ch.pos:     # our own lane change already crossed, or a junction continuation
             self._schain[i] = ch
             self._sj[i] = ch.pos[lane_id]
+            self._sync_s(i)
             return True
         if lane_id.startswith(":"):
             return False
@@ -569,52 +637,76 @@ class NLKController(_Base):
         self._base[i] += old_s.starts[min(self._sj[i], len(old_s.starts) - 1)]
         self._chain[i] = self._schain[i] = new
         self._j[i] = self._sj[i] = 0
+        self._sync_s(i)
+        self._sync_j(i)
         self.fleet.change_line(np.array([i]), np.array([new.line]), self.lane_change_s)
         self._changing[i] = True
         self.events.append(Event(t, self.ids[i], "lane_change", "by SUMO"))
         return True
 
     # ------------------------------------------------------------------ placement
-    def _place(self, t: float, idx=None, s_hint=None) -> None:
+    def _place(self, t: float, idx=None, s_hint=None, d_front=None) -> None:
         """Write the lateral offset of the front bumper of egos ``idx`` (default all) to SUMO.
 
-        ``s_hint`` is the front's arc length on its SUMO lane's line (from SUMO's lane position).
+        ``s_hint`` is the front's arc length on its SUMO lane's line (from SUMO's lane position);
+        ``d_front`` its offset there, if known.
         """
         fleet, lines, V = self.fleet, self.lines, self.api.vehicle
         idx = np.arange(self._n) if idx is None else np.asarray(idx, int)
         veh = fleet.vehicle
-        fx, fy, _ = model_to_sumo(veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx], self._f2cg[idx])
-        sline = np.array([self._schain[i].line for i in idx], int)
-        s_f, d_f = lines.project(sline, fx, fy, s_hint=s_hint, hint_is_close=True)
-        for k in np.flatnonzero(self._changing[idx]):
-            i = idx[k]
-            ch = self._chain[i]
-            if self._schain[i] is not ch:
-                st, dt_ = lines.project(np.array([ch.line]), fx[k:k + 1], fy[k:k + 1],
-                                        s_hint=fleet.s_m[i:i + 1] + self._f2cg[i:i + 1])
-                if abs(dt_[0]) < abs(d_f[k]):
-                    j = ch.lane_at(st[0])
+        chg = np.flatnonzero(self._changing[idx])
+        if d_front is None or chg.size:
+            fx, fy, _ = model_to_sumo(veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx], self._f2cg[idx])
+        if d_front is None:
+            s_f, d_f = lines.project(self._sline[idx], fx, fy, s_hint=s_hint, hint_is_close=True)
+        else:
+            s_f, d_f = s_hint.copy(), d_front.copy()
+        if chg.size:
+            crossed = np.array([self._schain[i] is self._chain[i] for i in idx[chg]], bool)
+            kk = chg[~crossed]
+            if kk.size:
+                # the front's offset to the target lane: switch SUMO's lane once it is the nearer
+                ii = idx[kk]
+                st, dt_ = lines.project(fleet.line[ii], fx[kk], fy[kk], s_hint=fleet.s_m[ii] + self._f2cg[ii],
+                                        hint_is_close=True)
+                for m in np.flatnonzero(np.abs(dt_) < np.abs(d_f[kk])).tolist():
+                    k, i = int(kk[m]), int(ii[m])
+                    ch = self._chain[i]
+                    j = ch.lane_at(st[m])
                     lane = ch.lanes[j]
-                    p = (st[0] - ch.starts[j]) / ch.factors[j] if ch.factors[j] > 0 else 0.0
+                    p = (st[m] - ch.starts[j]) / ch.factors[j] if ch.factors[j] > 0 else 0.0
                     p = min(max(p, 0.0), self.net.lane(lane).length)
                     try:
                         V.moveTo(self.ids[i], lane, float(p))
-                        self._moved.append((self.ids[i], float(dt_[0])))
+                        self._moved.append((self.ids[i], float(dt_[m])))
                     except Exception as exc:
                         self._warn_once(self.ids[i], f"lane change to {lane} refused by SUMO ({exc})")
                         continue
                     self._schain[i] = ch
                     self._sj[i] = j
-                    s_f[k], d_f[k] = st[0], dt_[0]
-            elif fleet.extra_offset_at(fleet.s_m[i:i + 1], np.array([i]))[0] == 0.0:
-                self._changing[i] = False
-                self._cooldown[i] = t + (0.5 if self._urgent[i] else 2.0)
+                    self._sync_s(i)
+                    self._slane[i] = lane
+                    self._written[i] = np.nan       # moveTo put it at the new lane's centre
+                    s_f[k], d_f[k] = st[m], dt_[m]
+            kk = chg[crossed]
+            if kk.size:
+                ii = idx[kk]
+                done = ii[fleet.extra_offset_at(fleet.s_m[ii], ii) == 0.0]
+                self._changing[done] = False
+                self._cooldown[done] = t + np.where(self._urgent[done], 0.5, 2.0)
         ok = np.isfinite(d_f) & (np.abs(d_f) < 10.0)
         if not ok.all():
             bad = list(idx[~ok])
             self._handback(bad, ["model lateral offset not finite or beyond 10 m"] * len(bad), t)
             return
         ids = self.ids
+        if self.lateral_tolerance_m > 0:
+            # each write is a socket round trip through TraCI: skip changes below the tolerance
+            # (SUMO keeps the offset between steps with its lane changing off)
+            w = np.abs(d_f - self._written[idx]) >= self.lateral_tolerance_m
+            w |= ~np.isfinite(self._written[idx])
+            idx, d_f = idx[w], d_f[w]
+            self._written[idx] = d_f
         for i, d in zip(idx.tolist(), d_f.tolist()):
             V.setLateralLanePosition(ids[i], d)
         if self._moved:
@@ -698,6 +790,13 @@ class NLKController(_Base):
         self._cooldown = np.concatenate([self._cooldown, np.full(k, t + 1.0)])
         self._intent_since = np.concatenate([self._intent_since, np.full(k, np.nan)])
         self.speed_mps = np.concatenate([self.speed_mps, np.array(speeds, float)])
+        self._slane += [c.lanes[0] for c in chains]
+        self._sline = np.concatenate([self._sline, [c.line for c in chains]]).astype(int)
+        self._sstart = np.concatenate([self._sstart, [c.starts[0] for c in chains]])
+        self._sfac = np.concatenate([self._sfac, [c.factors[0] for c in chains]])
+        self._jlo = np.concatenate([self._jlo, np.full(k, -np.inf)])
+        self._jhi = np.concatenate([self._jhi, [c.starts[1] if len(c.starts) > 1 else np.inf for c in chains]])
+        self._written = np.concatenate([self._written, np.full(k, np.nan)])
         self._n = len(self.ids)
         for vid in ok_ids:
             kind = "retake" if vid in self._handed and self._handed[vid][1] != "slow" else "attach"
@@ -739,7 +838,8 @@ class NLKController(_Base):
         self.ids = [self.ids[i] for i in keep]
         self._chain = [self._chain[i] for i in keep]
         self._schain = [self._schain[i] for i in keep]
-        for name in ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_urgent", "_cooldown", "_intent_since", "speed_mps"):
+        self._slane = [self._slane[i] for i in keep]
+        for name in _PER_EGO:
             setattr(self, name, getattr(self, name)[keep].copy())
         self._n = len(self.ids)
 

@@ -6,6 +6,9 @@ connection keeping the lane index where one exists), up to ``ahead_m`` ahead, pl
 lanes of history behind. The chain's centre polyline is one :class:`~nlk.plugin.road.RoadLines`
 line; chains are cached by their lane ids, so vehicles on the same lanes share one line.
 
+Each line carries the drivable room beyond its left and right lane edge (the width of the
+same-direction lane beside it, 0 at a road edge), the minimum over the normal lanes it covers.
+
 SUMO positions on a lane are scaled by the lane's length geometry factor (shape length /
 lane length): ``s_line = start[j] + lanePos * factor[j]``.
 """

@@ -111,6 +111,9 @@ class LogRecorder:
                 continue
             self._buf[vid] = []
             b = np.array(rows).T
+            b = b[:, np.isfinite(b).all(axis=0)]     # a faulty model state is not logged
+            if not b.shape[1]:
+                continue
             block = self._block(ctrl, dict(zip(_SNAP, b)))
             self._writers[vid].append(block)
             if self.keep:

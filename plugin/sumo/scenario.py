@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import csv
+import io
 import logging
+import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import NLKError
+from ..profiles import atomic_write_text
 from .controller import NLKController
 from .recorder import LogRecorder
 
@@ -37,6 +43,77 @@ def _routes_xml(profiles, speed_mps, traffic_per_hour, route="highway") -> str:
     return "\n".join(lines) + "\n"
 
 
+class _stderr_to:
+    """Send file descriptor 2 (C-level stderr, SUMO's messages) to ``path`` inside the block."""
+
+    def __init__(self, path) -> None:
+        self.path = path
+
+    def __enter__(self):
+        sys.stderr.flush()
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._saved = os.dup(2)
+        os.dup2(self._fd, 2)
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        os.close(self._fd)
+        return False
+
+
+class Progress:
+    """Progress of a run on ``stream``: on a terminal a bar redrawn at most every 0.5 s of
+    wall time; elsewhere (CI logs, files) one line at most every 10 % of the run (every 30 s
+    of wall time when the end is unknown)."""
+
+    def __init__(self, stream, t_end=None, label: str = "nlk run", tty=None) -> None:
+        self.stream = stream
+        self.t_end = t_end
+        self.label = label
+        isatty = getattr(stream, "isatty", None)
+        self.tty = bool(isatty and isatty()) if tty is None else bool(tty)
+        self.t0 = time.perf_counter()
+        self._last_wall = -1e9
+        self._last_decile = -1
+        self._drawn = False
+
+    def update(self, t_sim: float, egos: int, force: bool = False) -> None:
+        now = time.perf_counter()
+        el = now - self.t0
+        frac = min(t_sim / self.t_end, 1.0) if self.t_end else None
+        if self.tty:
+            if not force and now - self._last_wall < 0.5:
+                return
+            if frac is not None:
+                eta = el / frac * (1 - frac) if frac > 0 else float("nan")
+                text = (f"\r{self.label} [{'#' * int(frac * 30):<30}] sim {t_sim:7.1f}/{self.t_end:.0f} s  "
+                        f"egos {egos}  ETA {eta:5.1f} s")
+            else:
+                text = f"\r{self.label} sim {t_sim:7.1f} s  egos {egos}  wall {el:5.1f} s"
+        else:
+            if frac is not None:
+                dec = int(frac * 10 + 1e-9)
+                if dec <= self._last_decile and not force:
+                    return
+                self._last_decile = dec
+                text = f"{self.label}: {dec * 10:3d} %  sim {t_sim:.1f}/{self.t_end:.0f} s  egos {egos}  wall {el:.1f} s\n"
+            else:
+                if not force and now - self._last_wall < 30.0:
+                    return
+                text = f"{self.label}: sim {t_sim:.1f} s  egos {egos}  wall {el:.1f} s\n"
+        self._last_wall = now
+        self._drawn = True
+        self.stream.write(text)
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
 def _sumo_binary(gui: bool) -> str:
     try:
         import sumo
@@ -48,23 +125,64 @@ def _sumo_binary(gui: bool) -> str:
     return "sumo-gui" if gui else "sumo"
 
 
+def _lock_folder(out: Path) -> Path:
+    """Take ``out/.nlk-run.lock`` (refusing a folder another live run is writing)."""
+    lock = out / ".nlk-run.lock"
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                pid = int(lock.read_text().split()[0])
+                os.kill(pid, 0)
+            except (ValueError, IndexError, ProcessLookupError, FileNotFoundError):
+                lock.unlink(missing_ok=True)  # left by a run that died: take it over
+                continue
+            except PermissionError:
+                pass
+            raise NLKError(f"{out}: another nlk run (pid {pid}) is writing into this folder; "
+                           "choose another --out") from None
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"{os.getpid()}\n")
+        return lock
+    raise NLKError(f"{out}: cannot lock the output folder ({lock}); remove the file if no run uses it")
+
+
 def run(config=None, profiles=None, speed_mph: float = 75.0, seed: int = 0, duration_s=None,
         step_length_s=None, traci_mode: bool = False, gui: bool = False, egos=(), ego_share: float = 0.0,
         out_dir=None, traffic_per_hour: float = 300.0, progress=True, figures: bool = True,
         stream=None) -> dict:
-    """Run a scenario with NLK egos; returns a dict of output paths and the summary rows."""
+    """Run a scenario with NLK egos; returns a dict of output paths and the summary rows.
+
+    The output folder is locked for the run: a second run into the same folder is refused
+    with one line before it writes anything.
+    """
+    out = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="nlk-run-"))
+    out.mkdir(parents=True, exist_ok=True)
+    lock = _lock_folder(out)
+    try:
+        return _run(out, config, profiles, speed_mph, seed, duration_s, step_length_s, traci_mode, gui, egos,
+                    ego_share, traffic_per_hour, progress, figures, stream)
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _run(out, config, profiles, speed_mph, seed, duration_s, step_length_s, traci_mode, gui, egos,
+         ego_share, traffic_per_hour, progress, figures, stream) -> dict:
     from ...networks import lane_centerline, sections, test_highway_files
     from ..road import ReferenceLine
     from . import summary as summ
 
     stream = sys.stderr if stream is None else stream
-    out = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="nlk-run-"))
-    out.mkdir(parents=True, exist_ok=True)
     default = config is None
     profiles = list(profiles or (BUILTIN if default else ()))
     for p in profiles:
         if p not in BUILTIN and not Path(p).is_file():
             raise NLKError(f"profile {p!r}: not a built-in name ({', '.join(BUILTIN)}) nor a profile JSON file")
+    if not (math.isfinite(float(speed_mph)) and 10.0 <= float(speed_mph) <= 120.0):
+        raise NLKError(f"--speed-mph {speed_mph}: give a speed from 10 to 120 mph")
+    if duration_s is not None and not (math.isfinite(float(duration_s)) and float(duration_s) > 0):
+        raise NLKError(f"--duration {duration_s}: give a positive number of seconds")
     speed = float(speed_mph) * MPH
     args = []
     if default:
@@ -82,13 +200,35 @@ def run(config=None, profiles=None, speed_mph: float = 75.0, seed: int = 0, dura
         if not 0.01 - 1e-12 <= float(step_length_s) <= 1.0 + 1e-12:
             raise NLKError(f"--step-length {step_length_s}: give 0.01 to 1 s")
         args += ["--step-length", f"{float(step_length_s):g}"]
-    args += ["--no-step-log", "--seed", str(int(seed)), "--collision.action", "warn"]
-    if traci_mode or gui:
-        import traci as api
-        api.start([_sumo_binary(gui)] + args + (["--start", "--quit-on-end"] if gui else []))
-    else:
-        import libsumo as api
-        api.start(["sumo"] + args)
+    warn_log = out / "sumo-warnings.log"
+    args += ["--no-step-log", "--seed", str(int(seed)), "--collision.action", "warn", "--error-log", str(warn_log)]
+    captured = out / ".sumo-start.txt"
+    try:
+        # SUMO's loading messages go to sumo-warnings.log (and, while it starts, not to our
+        # stderr: a bad scenario ends in one line, as any bad input)
+        with _stderr_to(captured):
+            if traci_mode or gui:
+                import contextlib
+
+                import traci as api
+                with contextlib.redirect_stdout(io.StringIO()):     # "Retrying in 1 seconds"
+                    api.start([_sumo_binary(gui)] + args + (["--start", "--quit-on-end"] if gui else []),
+                              stdout=subprocess.DEVNULL)
+            else:
+                import libsumo as api
+                api.start(["sumo"] + args)
+    except Exception as exc:   # TraCIException / FatalTraCIError: SUMO could not load the scenario
+        text = ""
+        for f in (warn_log, captured):
+            try:
+                text += f.read_text(errors="replace")
+            except OSError:
+                pass
+        first = next((ln.strip()[len("Error:"):].strip() for ln in text.splitlines() if ln.startswith("Error")), "")
+        raise NLKError(f"{config or 'test highway'}: SUMO cannot load the scenario: {first or exc} "
+                       f"(SUMO's messages: {warn_log})") from None
+    finally:
+        captured.unlink(missing_ok=True)
     handler = logging.StreamHandler(stream)
     handler.setFormatter(logging.Formatter("%(message)s"))
     lg = logging.getLogger("nlk.sumo")
@@ -101,7 +241,8 @@ def run(config=None, profiles=None, speed_mph: float = 75.0, seed: int = 0, dura
     lid = api.addStepListener(ctrl)
     t_end = float(duration_s) if duration_s is not None else end_guess
     t0 = time.perf_counter()
-    last = -1.0
+    bar = Progress(stream, t_end) if progress else None
+    collisions = 0
     try:
         while api.simulation.getMinExpectedNumber() > 0:
             t = api.simulation.getTime()
@@ -112,22 +253,18 @@ def run(config=None, profiles=None, speed_mph: float = 75.0, seed: int = 0, dura
                     sum(1 for e in ctrl.events if e.kind == "arrived") >= len(profiles):
                 break
             api.simulationStep()
-            if progress and t - last >= 1.0:
-                last = t
-                el = time.perf_counter() - t0
-                if t_end:
-                    frac = min(t / t_end, 1.0)
-                    eta = el / frac * (1 - frac) if frac > 0 else float("nan")
-                    stream.write(f"\rnlk run [{'#' * int(frac * 30):<30}] sim {t:7.1f}/{t_end:.0f} s  "
-                                 f"egos {len(ctrl.egos)}  ETA {eta:5.1f} s")
-                else:
-                    stream.write(f"\rnlk run sim {t:7.1f} s  egos {len(ctrl.egos)}  wall {el:5.1f} s")
-                stream.flush()
-        if progress:
-            stream.write("\n")
-        ctrl.close()
-        collisions = api.simulation.getCollidingVehiclesIDList() if hasattr(api.simulation, "getCollidingVehiclesIDList") else ()
+            collisions += api.simulation.getCollidingVehiclesNumber()
+            if bar is not None:
+                bar.update(t, len(ctrl.ids))
+        if bar is not None:
+            bar.update(api.simulation.getTime(), len(ctrl.ids))
+            bar.close()
     finally:
+        # also on Ctrl-C or an error: flush and close every log (no LOG.csv.lock left behind)
+        try:
+            ctrl.close()
+        except Exception:
+            pass
         try:
             api.removeStepListener(lid)
         except Exception:
@@ -141,29 +278,36 @@ def run(config=None, profiles=None, speed_mph: float = 75.0, seed: int = 0, dura
     prof_of = {}
     for vid, files in rec.files.items():
         frames[vid] = pd.read_csv(files[0])
-    for e in ctrl.events:
-        pass
     curves, ref = (sections(lane_index=0), ReferenceLine(lane_centerline(0))) if default else (None, None)
     for vid in frames:
         prof_of[vid] = vid[4:] if vid.startswith("ego_") else ""
-    rows = summ.summarize(frames, prof_of, curves, ref)
+    room = None
+    if default:
+        from ...networks import LANE_WIDTH_M, NUM_LANES
+
+        def room(li):
+            li = np.asarray(li)
+            return (np.where(li + 1 < NUM_LANES, LANE_WIDTH_M, 0.0), np.where(li > 0, LANE_WIDTH_M, 0.0))
+    rows = summ.summarize(frames, prof_of, curves, ref, room)
     table = out / "summary.csv"
-    with open(table, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=summ.SUMMARY_COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=summ.SUMMARY_COLUMNS)
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(table, buf.getvalue())      # an interrupt leaves the old table or the new one
     figs = summ.figures(frames, out, curves, ref) if figures and frames else []
     return {"out": out, "logs": rec.files, "summary": table, "rows": rows, "figures": figs,
-            "events": ctrl.events, "wall_s": wall, "controller": ctrl}
+            "events": ctrl.events, "wall_s": wall, "controller": ctrl, "collisions": collisions,
+            "sumo_warnings": warn_log}
 
 
 def print_summary(rows, stream=None) -> None:
     stream = sys.stdout if stream is None else stream
     cols = ("ego", "curve", "mean_inside_offset_m", "apex_approach_m", "sdlp_m", "steering_mean_deg",
             "steering_std_deg", "reversals_3deg_per_min", "reversals_0p1deg_per_min", "peak_lateral_accel_mps2",
-            "min_tlc_s", "lane_departures")
+            "min_tlc_s", "lane_departures", "lane_line_crossings")
     short = ("ego", "curve", "inside_m", "apex_m", "sdlp_m", "sw_mean", "sw_std", "rev3/min", "rev0.1/min",
-             "ay_max", "tlc_min", "depart")
+             "ay_max", "tlc_min", "depart", "cross")
     stream.write(" ".join(f"{h:>11}" for h in short) + "\n")
     for r in rows:
         vals = []

@@ -9,7 +9,8 @@ from ...calibration.reversals import LARGE, SMALL, reversal_rate
 
 SUMMARY_COLUMNS = ("ego", "profile", "curve", "direction", "radius_m", "mean_inside_offset_m", "apex_approach_m",
                    "sdlp_m", "steering_mean_deg", "steering_std_deg", "reversals_3deg_per_min",
-                   "reversals_0p1deg_per_min", "peak_lateral_accel_mps2", "min_tlc_s", "lane_departures")
+                   "reversals_0p1deg_per_min", "peak_lateral_accel_mps2", "min_tlc_s", "lane_departures",
+                   "lane_line_crossings")
 
 
 def _tlc(d, rel_yaw, beta, v, lane_w, veh_w):
@@ -21,34 +22,50 @@ def _tlc(d, rel_yaw, beta, v, lane_w, veh_w):
     return float(np.nanmin(np.maximum(t, 0.0))) if t.size else float("nan")
 
 
-def _departures(d, lane_w, veh_w, lane_index):
-    out = np.abs(d) + 0.5 * veh_w > 0.5 * lane_w
-    out &= np.concatenate([[True], np.diff(lane_index) == 0])  # the kept lane jumps at a lane change
+def _episodes(out) -> int:
+    out = np.asarray(out, bool)
     return int(np.count_nonzero(np.diff(out.astype(int)) == 1) + int(out[:1].sum()))
 
 
-def _row(df, mask, veh_w=1.8):
+def _departures(d, lane_w, veh_w, lane_index, left_room=0.0, right_room=0.0):
+    """(departures, lane-line crossings): episodes of the body beyond the drivable room (the
+    lane plus any same-direction lane beside it), and beyond a lane line into such a lane."""
+    same = np.concatenate([[True], np.diff(lane_index) == 0])  # the kept lane jumps at a lane change
+    left = d + 0.5 * veh_w - 0.5 * lane_w
+    right = -d + 0.5 * veh_w - 0.5 * lane_w
+    dep = ((left > left_room) | (right > right_room)) & same
+    cross = ((left > 0) | (right > 0)) & same & ~dep
+    return _episodes(dep), _episodes(cross)
+
+
+def _row(df, mask, veh_w=1.8, room=None):
     d = df["lateral_offset_m"].values[mask]
     sw = df["steering_wheel_deg"].values[mask]
     v = df["speed_mps"].values[mask]
     r = df["yaw_rate_radps"].values[mask]
     fs = 1.0 / np.median(np.diff(df["time_s"].values)) if len(df) > 1 else 100.0
-    return {
+    out = {
         "sdlp_m": float(np.std(d, ddof=1)) if d.size > 1 else float("nan"),
         "reversals_3deg_per_min": reversal_rate(sw, fs, *LARGE),
         "reversals_0p1deg_per_min": reversal_rate(sw, fs, *SMALL),
         "peak_lateral_accel_mps2": float(np.max(np.abs(v * r))) if v.size else float("nan"),
         "min_tlc_s": _tlc(d, df["relative_yaw_rad"].values[mask], df["sideslip_rad"].values[mask], v,
                           df["lane_width_m"].values[mask], veh_w),
-        "lane_departures": _departures(d, df["lane_width_m"].values[mask], veh_w, df["lane_index"].values[mask]),
     }
+    li = df["lane_index"].values[mask]
+    lr, rr = (0.0, 0.0) if room is None else room(li)
+    out["lane_departures"], out["lane_line_crossings"] = _departures(d, df["lane_width_m"].values[mask], veh_w, li,
+                                                                     lr, rr)
+    return out
 
 
-def summarize(frames: dict, profiles: dict, curves=None, ref_line=None) -> list[dict]:
+def summarize(frames: dict, profiles: dict, curves=None, ref_line=None, room=None) -> list[dict]:
     """Rows per ego and curve (plus one ``all`` row per ego over the whole drive).
 
     ``curves``: sections with ``kind``, ``start_m``, ``end_m``, ``direction``, ``radius_m`` along
-    the logs' ``s_m``; ``ref_line``: the lane centre ReferenceLine the curves are measured on.
+    the logs' ``s_m``; ``ref_line``: the lane centre ReferenceLine the curves are measured on;
+    ``room``: function of the lane index array giving the drivable width beyond the left and
+    right lane edge (same-direction lanes), default none (every lane-line crossing is a departure).
     """
     rows = []
     for vid, df in frames.items():
@@ -72,13 +89,13 @@ def summarize(frames: dict, profiles: dict, curves=None, ref_line=None) -> list[
                        mean_inside_offset_m=cm["mean_inside_offset_m"], apex_approach_m=cm["apex_approach_m"],
                        steering_mean_deg=float(np.mean(df["steering_wheel_deg"].values[m])),
                        steering_std_deg=float(np.std(df["steering_wheel_deg"].values[m], ddof=1)))
-            row.update(_row(df, m))
+            row.update(_row(df, m, room=room))
             rows.append(row)
         m = np.ones(len(df), bool)
         row = dict(base, curve="all", direction="", radius_m=float("nan"), mean_inside_offset_m=float("nan"),
                    apex_approach_m=float("nan"), steering_mean_deg=float(np.mean(df["steering_wheel_deg"])),
                    steering_std_deg=float(np.std(df["steering_wheel_deg"], ddof=1)))
-        row.update(_row(df, m))
+        row.update(_row(df, m, room=room))
         rows.append(row)
     return [{k: r.get(k) for k in SUMMARY_COLUMNS} for r in rows]
 

@@ -1,0 +1,207 @@
+"""``nlk analyze``: per-curve statistics of driving logs, compared across logs.
+
+For every log and every curve (log-only geometry, :mod:`.roadlog`) one row with:
+
+- steering-wheel statistics over the curve's *taking* phase like the seed's JMP example
+  (Fig. 3.8): N, mean, std, std error of the mean, 95 % CI of the mean (t distribution),
+  quantiles 0, 0.5, 2.5, 10, 25, 50, 75, 90, 97.5, 99.5, 100 %;
+- Grubbs outliers of the steering (two-sided, alpha 0.05, iterated, at most 10);
+- mean inside offset, swing, apex approach (closest distance to the apex), the curve's
+  direction and radius;
+- steering reversal rate (SAE J2944, gap 3 deg, 0.6 Hz; per minute) over the curve;
+- time to line crossing: the median over the curve of the TLC to the lane edge the car
+  moves toward, from d, its rate and the lane width (s; capped at 20 s).
+
+Per log also SDLP on the straights. Only the needed columns are read, a CSV in chunks, and
+only the per-sample quantities the analysis uses are kept (bounded memory: about 1 GB for a
+10-hour 100 Hz log, see tests/test_calib_long.py).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from .metrics import curve_metrics, sdlp
+from .roadlog import build_geometry, closest_approach, curve_phases, straight_rows
+
+QUANTILES = (0, 0.5, 2.5, 10, 25, 50, 75, 90, 97.5, 99.5, 100)
+
+
+def jmp_stats(x) -> dict:
+    """JMP-style distribution summary of a sample."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    out = {"N": n}
+    if n == 0:
+        return out
+    m = float(np.mean(x))
+    sd = float(np.std(x, ddof=1)) if n > 1 else math.nan
+    se = sd / math.sqrt(n) if n > 1 else math.nan
+    tq = float(stats.t.ppf(0.975, n - 1)) if n > 1 else math.nan
+    out.update({"mean": m, "std": sd, "std_err": se, "ci95_lo": m - tq * se, "ci95_hi": m + tq * se})
+    for q, v in zip(QUANTILES, np.percentile(x, QUANTILES)):
+        out[f"q{q:g}"] = float(v)
+    return out
+
+
+def grubbs(x, alpha: float = 0.05, max_outliers: int = 10) -> list[int]:
+    """Indices of Grubbs outliers (two-sided test, iterated)."""
+    x = np.asarray(x, float)
+    idx = np.arange(len(x))
+    out = []
+    for _ in range(max_outliers):
+        n = len(x)
+        if n < 3:
+            break
+        sd = np.std(x, ddof=1)
+        if sd == 0:
+            break
+        j = int(np.argmax(np.abs(x - x.mean())))
+        G = abs(x[j] - x.mean()) / sd
+        t = stats.t.ppf(1 - alpha / (2 * n), n - 2)
+        Gc = (n - 1) / math.sqrt(n) * math.sqrt(t * t / (n - 2 + t * t))
+        if G <= Gc:
+            break
+        out.append(int(idx[j]))
+        x, idx = np.delete(x, j), np.delete(idx, j)
+    return out
+
+
+def reversal_rate(steering_deg, rate_hz, gap_deg=3.0, cutoff_hz=0.6) -> float:
+    """SAE J2944 reversal rate (1/min), from nlk.calibration.reversals (owned elsewhere)."""
+    try:
+        from .reversals import reversal_rate as rr
+    except ImportError:  # pragma: no cover - TODO unify once reversals.py exists everywhere
+        return math.nan
+    return float(rr(steering_deg, rate_hz, gap_deg, cutoff_hz))
+
+
+def tlc(d, rate_hz, width, body_width_m=1.8, cap_s=20.0) -> np.ndarray:
+    """Time to line crossing per sample (s, capped)."""
+    dd = np.gradient(d) * rate_hz
+    room = np.where(dd > 0, 0.5 * width - 0.5 * body_width_m - d, 0.5 * width - 0.5 * body_width_m + d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(np.abs(dd) > 1e-6, np.maximum(room, 0) / np.abs(dd), cap_s)
+    return np.minimum(t, cap_s)
+
+
+def analyze_log(path) -> dict:
+    # only the columns and per-sample quantities the analysis uses (bounded memory)
+    geo = build_geometry(path, full=False, columns=("lane_index", "lane_width_m"))
+    sw = geo.cols["steering_wheel_deg"]
+    w = geo.lane_width()
+    rows = []
+    for c in geo.curves:
+        ph = curve_phases(geo, c)
+        r = geo.curve_rows(c)
+        if r.size < 10:
+            continue
+        seg = geo.segments[c["segment"]]
+        sl = slice(seg.start, seg.stop)
+        m = curve_metrics(geo.s[sl], geo.d[sl], sw[sl], geo.cols["x_m"][sl], geo.cols["y_m"][sl], c, c["apex_xy"])
+        st = jmp_stats(sw[ph["taking"]])
+        out_idx = grubbs(sw[ph["taking"]][:: max(int(geo.rate_hz / 10), 1)])
+        appr, _ = closest_approach(geo, c)
+        row = {"log": geo.name, "curve": c["index"] + 1, "direction": c["direction"],
+               "radius_m": round(c["radius_m"], 1), "start_m": round(c["start_m"], 1),
+               "length_m": round(c["length_m"], 1), "complete": c["complete"]}
+        row.update({f"steer_{k}": v for k, v in st.items()})
+        row.update({"grubbs_outliers": len(out_idx), "mean_inside_offset_m": m["mean_inside_offset_m"],
+                    "swing_out_m": m["swing_out_m"], "apex_approach_m": appr,
+                    "reversal_rate_per_min": reversal_rate(sw[r], geo.rate_hz),
+                    "tlc_median_s": float(np.median(tlc(geo.d[r], geo.rate_hz, w[r])))})
+        rows.append(row)
+    srows = straight_rows(geo)
+    summary = {"log": geo.name, "rows": len(geo.s), "curves": len(geo.curves), "lane_changes": len(geo.lane_change_rows),
+               "sdlp_straights_m": sdlp(geo.d[srows]) if srows.size > 2 else math.nan,
+               "reversal_rate_per_min": reversal_rate(sw[np.isfinite(geo.d)], geo.rate_hz)}
+    return {"geometry": geo, "curves": rows, "summary": summary}
+
+
+def figures(res: dict, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    geo = res["geometry"]
+    stem = geo.name.split(".")[0]
+    files = []
+    step = max(int(geo.rate_hz / 10), 1)
+    sl = slice(None, None, step)
+    fig, ax = plt.subplots(figsize=(8, 6))
+    ax.plot(geo.cols["x_ref_m"][sl], geo.cols["y_ref_m"][sl], lw=0.8, label="reference (lane centre)")
+    ax.plot(geo.cols["x_m"][sl], geo.cols["y_m"][sl], lw=0.6, label="path")
+    for c in geo.curves:
+        ax.plot(*c["apex_xy"], "k.", ms=4)
+    ax.set_aspect("equal")
+    ax.legend()
+    ax.set_title(f"{geo.name}: path")
+    p = out / f"{stem}_path.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    files.append(p)
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    s = geo.s[sl]
+    axes[0].plot(s, geo.d[sl], lw=0.6)
+    axes[0].set_ylabel("lateral offset (m)")
+    axes[1].plot(s, np.rad2deg(geo.near[sl]), lw=0.6, label="near")
+    axes[1].plot(s, np.rad2deg(geo.far[sl]), lw=0.6, label="far")
+    axes[1].set_ylabel("angle (deg)")
+    axes[1].legend()
+    axes[2].plot(s, geo.cols["steering_wheel_deg"][sl], lw=0.6)
+    axes[2].set_ylabel("steering wheel (deg)")
+    axes[2].set_xlabel("s (m)")
+    for a in axes:
+        for c in geo.curves:
+            a.axvspan(c["start_m"], c["end_m"], color="0.9", zorder=0)
+    fig.suptitle(geo.name)
+    fig.tight_layout()
+    p = out / f"{stem}_offsets_angles.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    files.append(p)
+    return files
+
+
+def analyze(paths, out=None, say=print) -> dict:
+    """Analyze logs; print one comparison table; write CSV and figures to ``out``."""
+    results = [analyze_log(p) for p in paths]
+    rows = [r for res in results for r in res["curves"]]
+    cols = ["log", "curve", "direction", "radius_m", "steer_N", "steer_mean", "steer_std", "steer_ci95_lo",
+            "steer_ci95_hi", "grubbs_outliers", "mean_inside_offset_m", "apex_approach_m", "reversal_rate_per_min",
+            "tlc_median_s"]
+    say(" ".join(f"{c[:12]:>12s}" for c in cols))
+    for r in rows:
+        say(" ".join(f"{(f'{r[c]:.3f}' if isinstance(r[c], float) else str(r[c]))[:12]:>12s}" for c in cols))
+    for res in results:
+        sm = res["summary"]
+        say(f"{sm['log']}: {sm['curves']} curves, {sm['lane_changes']} lane changes, SDLP (straights) "
+            f"{sm['sdlp_straights_m']:.3f} m, reversal rate {sm['reversal_rate_per_min']:.1f} /min")
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        keys = list(rows[0]) if rows else cols
+        # tables are written atomically (no half-written file, also on Ctrl-C)
+        from nlk.plugin.profiles import atomic_write_text
+
+        buf = io.StringIO()
+        wr = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
+        wr.writeheader()
+        wr.writerows(rows)
+        atomic_write_text(out / "curves.csv", buf.getvalue())
+        buf = io.StringIO()
+        wr = csv.DictWriter(buf, fieldnames=list(results[0]["summary"]), lineterminator="\n")
+        wr.writeheader()
+        wr.writerows([r["summary"] for r in results])
+        atomic_write_text(out / "logs.csv", buf.getvalue())
+        for res in results:
+            figures(res, out)
+    return {"curves": rows, "logs": [r["summary"] for r in results]}

@@ -1,0 +1,78 @@
+"""``nlk bench calibrate``: wall time to calibrate one 8-minute 100 Hz log.
+
+Floors (issue 4): closed-loop fit < 60 s and NARX + Hammerstein-Wiener < 10 s on a 2-core
+machine. The log is a reference-human recording of the balanced profile over the whole test
+highway at 65 mph (8 min, 48 k rows); ``quick`` uses a 3-curve road (about 2 min) and a
+shorter fit, for CI. The noise ceiling is printed beside the fit.
+"""
+
+from __future__ import annotations
+
+import time
+
+
+def run(quick: bool = False, out=print, profile: bool = False) -> dict:
+    """Run the benchmark and print its figures; ``profile`` prints a cProfile top list."""
+    from .fit import fit_profile, noise_ceiling, split_windows
+    from .narx import identify
+    from .reference_human import ReferenceHuman, record
+    from .roadlog import build_geometry
+
+    human = ReferenceHuman("balanced")
+    t0 = time.perf_counter()
+    if quick:
+        from nlk.plugin.road import sections_polyline
+
+        road = sections_polyline([("straight", 500, 0), ("curve", 880, 740.0), ("straight", 400, 0),
+                                  ("curve", 880, -650.0), ("straight", 400, 0), ("curve", 880, 860.0),
+                                  ("straight", 400, 0)])
+    else:
+        from nlk.networks import lane_centerline
+
+        road = lane_centerline(0)
+    log = record([human], road, [29.0576], seed=1)[0]
+    t_rec = time.perf_counter() - t0
+    minutes = (log["time_s"][-1] - log["time_s"][0]) / 60.0
+    t0 = time.perf_counter()
+    geo = build_geometry(log)
+    t_geo = time.perf_counter() - t0
+    prof = None
+    if profile:
+        import cProfile
+
+        prof = cProfile.Profile()
+        prof.enable()
+    t0 = time.perf_counter()
+    res = fit_profile(None, geometry=geo, max_nfev=4 if quick else 8)
+    t_fit = time.perf_counter() - t0
+    if prof is not None:
+        import io
+        import pstats
+
+        prof.disable()
+        buf = io.StringIO()
+        pstats.Stats(prof, stream=buf).sort_stats("cumulative").print_stats(25)
+        out(buf.getvalue())
+    est, val = split_windows(geo)
+    t0 = time.perf_counter()
+    ident = identify(geo, est, val)
+    t_narx = time.perf_counter() - t0
+    ceil = noise_ceiling(geo, human)
+    r = {"quick": quick, "log_minutes": round(minutes, 2), "rows": len(log["time_s"]), "record_s": round(t_rec, 2),
+         "geometry_s": round(t_geo, 2), "closed_loop_fit_s": round(t_fit, 2),
+         "of_which_noise_levels_s": res.timing_s["noise"], "narx_hw_s": round(t_narx, 2),
+         "fit_floor_ok": t_fit < 60.0, "narx_floor_ok": t_narx < 10.0,
+         "simulated_candidates": res.evaluations,
+         "validation_match": res.validation, "noise_ceiling": ceil,
+         "narx_steering": ident["narx"]["validation"], "hw_steering": ident["hammerstein_wiener"]["validation"]}
+    out(f"calibration bench{' (quick)' if quick else ''}: {r['log_minutes']} min log ({r['rows']} rows at 100 Hz)")
+    out(f"  geometry {t_geo:.1f} s, closed-loop fit {t_fit:.1f} s incl. noise levels {res.timing_s['noise']:.1f} s "
+        f"({res.evaluations} simulated candidates; floor 60 s), NARX+HW {t_narx:.1f} s (floor 10 s)")
+    for ch, v in res.validation.items():
+        c = ceil[ch]
+        out(f"  validation Match % {ch:22s} L1 {v['L1']:6.2f}  L2 {v['L2']:6.2f}   "
+            f"(noise ceiling L1 {c['L1']:6.2f}  L2 {c['L2']:6.2f})")
+    for m, v in ident.items():
+        out(f"  {m:20s} steering Match % (free run, validation) L1 {v['validation']['L1']:6.2f}  "
+            f"L2 {v['validation']['L2']:6.2f}")
+    return r

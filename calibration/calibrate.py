@@ -1,0 +1,138 @@
+"""``nlk calibrate``: fit a profile to driving logs and write it with its fit tables.
+
+Steps: log-only geometry (:mod:`.roadlog`), closed-loop output-error fit (:mod:`.fit`) on
+the estimation curves of *all* logs (one residual vector over every log), free-run Match %
+on the validation curves of every log (reported per log and pooled), NARX and
+Hammerstein-Wiener identification of the steering (:mod:`.narx`, estimated on all logs'
+estimation curves, validated per log), the label of every log (:mod:`.label`) and a
+profile JSON that :func:`nlk.plugin.profiles.load_profile` reads, whose ``calibration``
+block holds the labels, the fit tables, the noise levels and the data provenance.
+
+A log with only one usable curve is used for validation only; a log without any is
+reported and skipped; if no log has two usable curves the call fails with the message of
+:func:`.fit.split_windows`. For synthetic logs of :mod:`.reference_human` (their sidecar
+names the reference human) the noise ceiling is printed beside the fit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import time
+from collections import Counter
+from pathlib import Path
+
+from nlk.plugin.errors import NLKError
+from nlk.plugin.profiles import save_profile
+
+from .fit import curve_windows, fit_profile, match_table, noise_ceiling, split_windows
+from .label import label as label_drive
+from .narx import identify_parts
+from .roadlog import build_geometry
+
+
+def _sha(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def _row(v: dict) -> str:
+    return "  ".join(f"{k.split()[0]} {x['L1']:6.2f}/{x['L2']:6.2f}" for k, x in v.items())
+
+
+def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=print, max_nfev: int = 8) -> dict:
+    """Calibrate a profile from log paths; returns a summary dict (and writes ``out``)."""
+    from .reference_human import ReferenceHuman
+
+    t0 = time.perf_counter()
+    paths = [Path(p) for p in logs]
+    geos = [build_geometry(p) for p in paths]
+    usable = [len(curve_windows(g)) for g in geos]
+    for g, u in zip(geos, usable):
+        say(f"{g.name}: {len(g.s)} rows, {len(g.curves)} curves, {u} usable"
+            + ("" if u >= 2 else " (validation only)" if u == 1 else " (not used: no usable curve)"))
+    fit_geos = [g for g, u in zip(geos, usable) if u >= 1]
+    if not any(u >= 2 for u in usable):
+        split_windows(geos[max(range(len(geos)), key=lambda i: usable[i])])  # raises the clear message
+    say(f"fitting the closed loop on {sum(u >= 2 for u in usable)} log(s) ...")
+    res = fit_profile(None, geometry=fit_geos, name=name or (Path(out).stem if out else "fitted"), max_nfev=max_nfev)
+    say(f"closed-loop fit: {res.timing_s['fit']:.1f} s (+ noise levels {res.timing_s['noise']:.1f} s), "
+        f"start {res.start}, {res.evaluations} simulated candidates")
+    say(f"  noise levels: motor {res.noise['noise_std_deg']:.2f} deg / {res.noise['noise_time_s']:.2f} s, "
+        f"aim-point wander {res.noise['wander_std_m']:.3f} m / {res.noise['wander_time_s']:.1f} s")
+    ceilings = {}
+    for pt in res.parts:
+        human = ReferenceHuman.from_meta(pt.geo.meta)
+        if human is not None and pt.validation:
+            ceilings[pt.name] = noise_ceiling(pt.geo, human, pt.validation)
+    say("  free-run Match % L1/L2 (validation curves):")
+    for log_name, v in res.per_log.items():
+        if v["validation"]:
+            say(f"    {log_name:32s} {_row(v['validation'])}")
+            if log_name in ceilings:
+                say(f"    {'  noise ceiling':32s} {_row(ceilings[log_name])}")
+    if len(res.per_log) > 1:
+        say(f"    {'all logs':32s} {_row(res.validation)}")
+    t1 = time.perf_counter()
+    ident = identify_parts(res.parts)
+    t_narx = time.perf_counter() - t1
+    for m, v in ident.items():
+        say(f"  {m:20s} steering Match % (free run, validation) L1 {v['validation']['L1']:6.2f}  "
+            f"L2 {v['validation']['L2']:6.2f}  ({v['fit_time_s']:.1f} s)")
+    labels = {}
+    for g, u in zip(geos, usable):
+        if g.curves:
+            labels[g.name] = label_drive(g)
+            say(f"label of {g.name}: {labels[g.name]['label']} (confidence {labels[g.name]['confidence']:.2f})")
+    if not labels:
+        raise NLKError("no log has a curve to label the drive")
+    votes = Counter()
+    for lab in labels.values():
+        votes[lab["label"]] += lab["confidence"]
+    label = votes.most_common(1)[0][0]
+    first = next(iter(labels.values()))
+    calib = {
+        "method": "closed-loop output-error fit (nlk.calibration.fit) on the estimation curves of all logs, "
+                  "free-run validation on the other curves",
+        "label_criteria": first["criteria"],
+        "labels": {n: {"label": v["label"], "confidence": v["confidence"], "features": v["features"],
+                       "prototypes": v["prototypes"]} for n, v in labels.items()},
+        "label_confidence": round(votes[label] / max(sum(votes.values()), 1e-9), 3),
+        "match_percent_validation": res.validation, "match_percent_estimation": res.estimation,
+        "match_percent_per_log": {n: {"validation": v["validation"], "estimation": v["estimation"]}
+                                  for n, v in res.per_log.items()},
+        "noise_ceiling_per_log": ceilings,
+        "curves": {"estimation": res.n_estimation, "validation": res.n_validation},
+        "steering_ratio": {n: {"value": v["steering_ratio"], "source": v["steering_ratio_source"]}
+                           for n, v in res.per_log.items()},
+        "noise": {**res.noise, "source": "moment matching of the residual spectra (nlk.calibration.fit."
+                                         "estimate_noise)"},
+        "start_profile": res.start,
+        "fitted_parameters": {n: float(v) for n, v in zip(res.names, res.x)},
+        "open_loop_steering": {m: {kk: vv for kk, vv in v.items() if kk != "model"} for m, v in ident.items()},
+        "timing_s": {"closed_loop_fit": res.timing_s["fit"], "noise_levels": res.timing_s["noise"],
+                     "narx_hw": round(t_narx, 2), "total": round(time.perf_counter() - t0, 2)},
+        "sources": [{"file": str(p), "sha256_16": _sha(p), "driver": g.meta.get("driver"),
+                     "source": g.meta.get("source"), "speed_class_mph": g.meta.get("speed_class_mph"),
+                     "rows": int(len(g.s)), "usable_curves": u,
+                     "used_for": "estimation+validation" if u >= 2 else "validation" if u == 1 else "none"}
+                    for p, g, u in zip(paths, geos, usable)],
+    }
+    prof = dataclasses.replace(res.profile, label=label, calibration=calib,
+                               description=f"Fitted to {', '.join(p.name for p in paths)} by nlk calibrate")
+    if out is not None:
+        save_profile(prof, out)
+        say(f"wrote {out} (label {label})")
+    if report_dir is not None:
+        from .report import calibration_report
+
+        files = calibration_report(res.parts[0].geo, res, ident, Path(report_dir))
+        say(f"report: {len(files)} files in {report_dir}")
+    return {"profile": prof, "fit": res, "identification": ident, "labels": labels, "label": label,
+            "ceilings": ceilings, "geometries": geos}
+
+
+__all__ = ["calibrate", "match_table"]

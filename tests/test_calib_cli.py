@@ -1,0 +1,86 @@
+"""CLI: nlk analyze / calibrate / simulate --like on short logs; bad input -> exit 2, one line."""
+
+import json
+
+import numpy as np
+import pytest
+
+from nlk.calibration.logs import write_log
+from nlk.calibration.reference_human import ReferenceHuman, record, sidecar
+from nlk.plugin.road import sections_polyline
+from nlk.tools.cli import main
+
+ROAD = sections_polyline([("straight", 500, 0), ("curve", 700, 700.0), ("straight", 400, 0),
+                          ("curve", 700, -650.0), ("straight", 450, 0)])
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("logs")
+    hs = [ReferenceHuman("aggressive"), ReferenceHuman("aggressive")]
+    recs = record(hs, ROAD, [29.06, 33.5], seed=5)
+    paths = []
+    for i, (h, r) in enumerate(zip(hs, recs)):
+        p = d / f"drive{i}.csv"
+        write_log(p, r, sidecar(h, 65 if i == 0 else 75, 5))
+        paths.append(p)
+    return paths
+
+
+def test_analyze(logs, tmp_path, capsys):
+    assert main(["analyze", str(logs[0]), str(logs[1]), "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "curves.csv").stat().st_size > 100 and (tmp_path / "logs.csv").exists()
+    assert len(list(tmp_path.glob("*.png"))) == 4
+    assert "SDLP" in capsys.readouterr().out
+
+
+def test_calibrate_two_logs(logs, tmp_path, capsys):
+    out = tmp_path / "p.json"
+    assert main(["calibrate", str(logs[0]), str(logs[1]), "-o", str(out), "--report", str(tmp_path / "r"),
+                 "--max-iterations", "2"]) == 0
+    prof = json.loads(out.read_text())
+    cal = prof["calibration"]
+    assert prof["label"] == "aggressive"
+    assert set(cal["match_percent_per_log"]) == {"drive0.csv", "drive1.csv"}
+    assert set(cal["noise_ceiling_per_log"]) == {"drive0.csv", "drive1.csv"}
+    assert (tmp_path / "r" / "table_4_1.md").exists()
+    text = capsys.readouterr().out
+    assert "noise ceiling" in text
+    from nlk.plugin.profiles import load_profile
+
+    assert load_profile(out).driver.noise_std_deg > 0
+
+
+def test_simulate_like(logs, tmp_path):
+    out = tmp_path / "sim.csv"
+    assert main(["simulate", "balanced", "--like", str(logs[0]), "-o", str(out)]) == 0
+    from nlk.calibration.logs import read_log
+
+    sim = read_log(out)
+    assert len(sim) > 1000
+    assert np.max(np.abs(sim.column("lateral_offset_m"))) < 2.0
+
+
+def _one_line_error(capsys):
+    err = capsys.readouterr().err.strip()
+    assert err and "\n" not in err and "Traceback" not in err
+    return err
+
+
+def test_bad_inputs(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,x_m\n0,0\n1,1\n")
+    assert main(["analyze", str(bad)]) == 2
+    assert "bad.csv" in _one_line_error(capsys)
+    assert main(["calibrate", str(tmp_path / "missing.csv"), "-o", str(tmp_path / "p.json")]) == 2
+    assert "missing.csv" in _one_line_error(capsys)
+    assert not (tmp_path / "p.json").exists()
+
+
+def test_calibrate_straight_road(tmp_path, capsys):
+    straight = sections_polyline([("straight", 1500, 0)])
+    p = tmp_path / "straight.csv"
+    write_log(p, record([ReferenceHuman("balanced")], straight, [29.0], seed=1)[0])
+    assert main(["calibrate", str(p), "-o", str(tmp_path / "p.json")]) == 2
+    err = _one_line_error(capsys)
+    assert "needs at least 2 complete curves" in err and "no curve at all" in err

@@ -1,0 +1,228 @@
+"""NLKController with real libsumo (one simulation at a time, always closed)."""
+
+import logging
+import shutil
+import subprocess
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+libsumo = pytest.importorskip("libsumo")
+
+from nlk.networks import lane_centerline, test_highway_files
+from nlk.plugin.road import ReferenceLine
+from nlk.plugin.jobs import highway_road
+from nlk.plugin.simulate import simulate
+from nlk.plugin.sumo import LogRecorder, NLKController
+
+DATA = Path(__file__).parent / "data"
+V75 = 33.528
+
+
+def _run_alone(tmp, step, dist, profile="aggressive", seed=3):
+    cfg = str(test_highway_files()["config"])
+    libsumo.start(["sumo", "-c", cfg, "--step-length", str(step), "--no-step-log"])
+    lid = None
+    try:
+        libsumo.vehicletype.copy("ego75", "egoc")
+        libsumo.vehicletype.setImperfection("egoc", 0.0)
+        libsumo.vehicle.add("ego", "highway", typeID="egoc", depart="0", departLane="0", departPos="20",
+                            departSpeed="max")
+        rec = LogRecorder(tmp / f"s{step}", keep=True)
+        c = NLKController(libsumo, egos={"ego": profile}, recorder=rec, seed=seed)
+        lid = libsumo.addStepListener(c)
+        while True:
+            libsumo.simulationStep()
+            if "ego" in libsumo.vehicle.getIDList():
+                libsumo.vehicle.setSpeed("ego", V75)
+            if not c.egos or c.fleet.s_m[0] + c._base[0] > dist:
+                break
+        c.close()
+        return rec.frames()["ego"], c
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+
+
+def _rms_at_equal_s(a, b):
+    s = np.linspace(max(a["s_m"][0], b["s_m"][0]), min(a["s_m"][-1], b["s_m"][-1]), 4000)
+    da = np.interp(s, a["s_m"], a["lateral_offset_m"])
+    db = np.interp(s, b["s_m"], b["lateral_offset_m"])
+    return float(np.sqrt(np.mean((da - db) ** 2)))
+
+
+def _cols(df):
+    return {k: df[k].values for k in ("s_m", "lateral_offset_m")}
+
+
+@pytest.mark.parametrize("dist", [2500.0])
+def test_equivalence_with_offline_and_step_lengths(tmp_path, dist):
+    """Same profile/seed/road/speed: SUMO log == offline log (< 5 cm RMS), and across steps."""
+    runs = {step: _run_alone(tmp_path, step, dist) for step in (0.1, 0.05, 0.01)}
+    df = runs[0.1][0]
+    assert all(e.kind == "attach" for e in runs[0.1][1].events)
+    off = simulate(highway_road(0), ["aggressive"], V75, seed=3, keys=["ego"],
+                   start_s=float(df.s_m.iloc[0]), end_s=float(df.s_m.iloc[-1])).logs[0]
+    for step, (d, _) in runs.items():
+        assert _rms_at_equal_s(_cols(d), off) < 0.05, step
+        assert _rms_at_equal_s(_cols(d), _cols(runs[0.01][0])) < 0.05, step
+    # the log is nlk-log/1 at 100 Hz with the offline simulator's columns
+    from nlk.plugin.simulate import LOG_COLUMNS
+    assert list(df.columns) == list(LOG_COLUMNS)
+    assert np.allclose(np.diff(df.time_s.values), 0.01)
+
+
+def test_example_listener_runs():
+    from nlk.plugin.sumo import example
+    egos, offset = example.main(20.0)
+    assert egos == ["ego"] and np.isfinite(offset) and abs(offset) < 1.5
+
+
+def test_faults_hand_back_and_take_back(caplog):
+    """Removed, stopped and late egos: handed back with one warning each, never a crash."""
+    cfg = str(test_highway_files()["config"])
+    libsumo.start(["sumo", "-c", cfg, "--no-step-log"])
+    lid = None
+    try:
+        for i, v in enumerate(("a", "b", "c")):
+            libsumo.vehicle.add(v, "highway", typeID="ego75", depart="0", departLane="0",
+                                departPos=str(300 - 100 * i), departSpeed="max")
+        # "late": blocked at insertion behind a vehicle standing at the start
+        libsumo.vehicle.add("blocker", "highway", typeID="ego75", depart="0", departLane="0", departPos="0",
+                            departSpeed="0")
+        c = NLKController(libsumo, egos={"a": "balanced", "b": "cautious", "c": "aggressive"}, seed=1)
+        lid = libsumo.addStepListener(c)
+        with caplog.at_level(logging.WARNING, logger="nlk.sumo"):
+            for k in range(400):
+                libsumo.simulationStep()
+                t = libsumo.simulation.getTime()
+                if abs(t - 5.0) < 1e-6:
+                    libsumo.vehicle.unsubscribe("a")  # libsumo 1.28 raises in simulationStep for a removed subscribed vehicle
+                    libsumo.vehicle.remove("a")
+                if abs(t - 8.0) < 1e-6:
+                    libsumo.vehicle.setSpeed("b", 0.0)
+                    libsumo.vehicle.setDecel("b", 50.0)
+                    libsumo.vehicle.setEmergencyDecel("b", 50.0)
+                if abs(t - 14.0) < 1e-6:
+                    libsumo.vehicle.setSpeed("b", -1)
+                if abs(t - 20.0) < 1e-6:
+                    libsumo.vehicle.moveTo("c", "s03_0", 10.0)   # an outside jump
+        kinds = [(e.vehicle, e.kind) for e in c.events]
+        assert ("a", "handback") in kinds
+        assert ("b", "handback") in kinds and ("b", "retake") in kinds
+        assert ("c", "handback") in kinds
+        msgs = [r.getMessage() for r in caplog.records]
+        assert sum("vehicle a:" in m for m in msgs) == 1
+        assert sum("vehicle b:" in m for m in msgs) == 1
+        assert "b" in c.egos or ("b", "retake") in kinds
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+
+
+def _netconvert(out: Path) -> Path:
+    import sumo
+    exe = os.path.join(sumo.SUMO_HOME, "bin", "netconvert")
+    for f in (DATA / "ramp").iterdir():
+        if f.suffix in (".xml", ".sumocfg"):
+            shutil.copy(f, out / f.name)
+    subprocess.run([exe, "-n", "ramp.nod.xml", "-e", "ramp.edg.xml", "-x", "ramp.con.xml", "-o", "ramp.net.xml"],
+                   cwd=out, check=True, capture_output=True)
+    return out / "ramp.sumocfg"
+
+
+def _fcd(path: Path, prefix="ego") -> dict:
+    """(t, x, y, angle) rows of the vehicles whose id starts with ``prefix``, from an FCD file."""
+    import xml.etree.ElementTree as ET
+    tr = {}
+    for _, el in ET.iterparse(path):
+        if el.tag == "timestep":
+            t = float(el.get("time"))
+            for v in el:
+                if v.get("id", "").startswith(prefix):
+                    tr.setdefault(v.get("id"), []).append((t, float(v.get("x")), float(v.get("y")), float(v.get("angle"))))
+            el.clear()
+    return {k: np.array(v) for k, v in tr.items()}
+
+
+def _lateral_jumps(x, y, yaw):
+    """Lateral deviation (m, in the heading's frame) of each sample from the straight-line
+    extrapolation of the two before it: a jump of the lateral position shows up whole."""
+    p = np.c_[x, y]
+    d2 = p[2:] - 2 * p[1:-1] + p[:-2]
+    return -d2[:, 0] * np.sin(yaw[1:-1]) + d2[:, 1] * np.cos(yaw[1:-1])
+
+
+def _run_ramp(tmp_path, extra_vehicles=""):
+    cfg = _netconvert(tmp_path)
+    if extra_vehicles:
+        rou = tmp_path / "ramp.rou.xml"
+        rou.write_text(rou.read_text().replace("</routes>", extra_vehicles + "</routes>"))
+    err = tmp_path / "sumo-warnings.log"
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn",
+                   "--fcd-output", str(tmp_path / "fcd.xml"), "--error-log", str(err)])
+    lid = None
+    edges, collisions = {}, 0
+    try:
+        rec = LogRecorder(tmp_path / "logs", keep=True)
+        c = NLKController(libsumo, recorder=rec, seed=2)        # egos chosen by <param key="nlk.profile">
+        lid = libsumo.addStepListener(c)
+        while libsumo.simulation.getMinExpectedNumber() > 0 and libsumo.simulation.getTime() < 150:
+            libsumo.simulationStep()
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            for v in c.egos:
+                edges.setdefault(v, set()).add(libsumo.vehicle.getRoadID(v))
+        c.close()
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return c, rec, edges, collisions, err.read_text(), _fcd(tmp_path / "fcd.xml")
+
+
+def test_foreign_network_lane_changes(tmp_path):
+    """3-lane motorway built by netconvert here: on-ramp with an acceleration lane, curve,
+    side-road junction, off-ramp. SUMO's lane-change wishes (strategic, keep right, speed
+    gain) are steered by the NLK driver: continuous, no collision, no emergency braking."""
+    c, rec, edges, collisions, warnings, fcd = _run_ramp(tmp_path)
+    assert "offramp" in edges["ego_exit"] and "offramp" in edges["ego_late"]
+    assert "main3" in edges["ego_through"] and "main3" in edges["ego_merge"] and "accel" in edges["ego_merge"]
+    kinds = [(e.vehicle, e.kind) for e in c.events]
+    assert kinds.count(("ego_exit", "lane_change")) >= 2 and kinds.count(("ego_late", "lane_change")) >= 2
+    assert ("ego_merge", "lane_change") in kinds
+    assert not any(k == "handback" for _, k in kinds), c.events
+    for v in ("ego_exit", "ego_through", "ego_merge", "ego_late"):
+        assert (v, "arrived") in kinds
+    # two changes in 320 m: shortened, yet no shorter than a person's
+    late = [float(e.reason.split()[2]) for e in c.events if e.vehicle == "ego_late" and e.kind == "lane_change"]
+    assert all(3.0 <= d < c.lane_change_s for d in late), late
+    assert collisions == 0
+    assert "emergency" not in warnings and "collision" not in warnings.lower() and "teleport" not in warnings, warnings
+    for v, df in rec.frames().items():
+        assert len(df.lane_index.unique()) >= 2
+        jumps = _lateral_jumps(df.x_m.values[::10], df.y_m.values[::10], df.yaw_rad.values[::10])
+        assert np.abs(jumps).max() < 0.2, v
+    for v, a in fcd.items():      # what SUMO and the other vehicles see
+        jumps = _lateral_jumps(a[:, 1], a[:, 2], np.deg2rad(90.0 - a[:, 3]))
+        assert np.abs(jumps).max() < 0.2, v
+
+
+def test_no_room_to_change_hands_back_once(tmp_path, caplog):
+    """An ego that must cross two lanes in 120 m cannot do it like a person: SUMO's own
+    lane-change model does it (one warning); NLK takes the vehicle back on the off-ramp."""
+    rush = ('    <vehicle id="ego_rush" type="car" route="late_exit" depart="30" departLane="2" departPos="440" '
+            'departSpeed="max">\n        <param key="nlk.profile" value="aggressive"/>\n    </vehicle>\n')
+    with caplog.at_level(logging.WARNING, logger="nlk.sumo"):
+        c, rec, edges, collisions, warnings, fcd = _run_ramp(tmp_path, rush)
+    ev = [e for e in c.events if e.vehicle == "ego_rush"]
+    kinds = [e.kind for e in ev]
+    assert kinds.count("handback") == 1 and "no room to change lanes" in ev[kinds.index("handback")].reason
+    assert "retake" in kinds and kinds[-1] == "arrived"
+    assert sum("vehicle ego_rush:" in r.getMessage() for r in caplog.records) == 1
+    assert collisions == 0
+    # the other egos are not disturbed
+    assert not any(e.kind == "handback" for e in c.events if e.vehicle != "ego_rush")
