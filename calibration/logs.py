@@ -657,6 +657,28 @@ def _ends_without_newline(path: Path, gz: bool) -> bool:
         return False
 
 
+def _last_line_cut(path: Path, gz: bool, n_fields: int) -> bool:
+    """True when the file ends without a newline in a row with missing or empty fields."""
+    try:
+        if gz:
+            import gzip
+
+            with gzip.open(path, "rb") as fh:
+                tail = fh.read()[-65536:]
+        else:
+            with open(path, "rb") as fh:
+                size = fh.seek(0, os.SEEK_END)
+                fh.seek(max(size - 65536, 0))
+                tail = fh.read()
+    except (OSError, EOFError):
+        return False
+    if not tail or tail.endswith(b"\n"):
+        return False
+    last = tail.rsplit(b"\n", 1)[-1].rstrip(b"\r")
+    fields = last.split(b",")
+    return len(fields) < n_fields or any(not f.strip() for f in fields)
+
+
 def _read_csv(path: Path, gz: bool) -> pd.DataFrame:
     name = path.name
     names = _sniff_csv(path, gz)
@@ -688,6 +710,10 @@ def _read_csv(path: Path, gz: bool) -> pd.DataFrame:
     if list(df.columns) != names:
         raise ctx.error("the header could not be read consistently (quoted names?); "
                         "write the header as plain comma-separated names")
+    if len(df) > 1 and _last_line_cut(path, gz, len(names)):
+        # a streaming writer killed mid-write (Linux may cut a large write at a page when
+        # SIGKILL arrives): the incomplete last row is dropped, the rest is the log
+        df = df.iloc[:-1]
     if len(df) == 0:
         raise ctx.error("no data rows (only a header); a log needs at least 2 s of samples")
     for c in numeric:

@@ -585,10 +585,11 @@ def test_logwriter_survives_sigkill(tmp_path):
         child.stdout.close()
         child.stderr.close()
     assert child.returncode == -signal.SIGKILL
+    # every row flushed before the kill is there; Linux may cut the write in flight at a
+    # page boundary when SIGKILL arrives, and the reader drops such an incomplete last row
     log = read_log(p)
-    assert len(log) >= 500 and len(log) % 100 == 0
+    assert len(log) >= 500
     np.testing.assert_allclose(log.time_s, np.arange(len(log)) / 100.0, atol=1e-9)
-    assert p.read_bytes().endswith(b"\n")
     # the lock left by the killed process is stale and taken over
     assert (tmp_path / "killed.csv.lock").exists()
     with LogWriter(p, REQUIRED_COLUMNS) as w:
@@ -720,3 +721,18 @@ def test_column_constants_follow_the_format_page():
                                 "speed_mps", "steering_wheel_deg")
     assert OPTIONAL_COLUMNS == ("yaw_rate_radps", "relative_yaw_rad", "steering_torque_nm",
                                 "lane_width_m", "lane_index")
+
+
+def test_cut_last_line_of_a_killed_writer_is_dropped(tmp_path):
+    """A log whose last row was cut mid-write (no final newline, fields missing) reads
+    as the log without that row; a complete last row without newline is kept."""
+    p = tmp_path / "cut.csv"
+    write_log(p, make_data())
+    full = read_log(p)
+    raw = p.read_bytes()
+    last_start = raw.rstrip(b"\n").rfind(b"\n") + 1
+    p.write_bytes(raw[:last_start + 12])  # cut inside the last row
+    cut = read_log(p)
+    assert len(cut) == len(full) - 1
+    p.write_bytes(raw.rstrip(b"\n"))      # complete last row, no final newline
+    assert len(read_log(p)) == len(full)
