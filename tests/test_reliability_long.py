@@ -27,6 +27,7 @@ import libsumo as api
 
 from nlk.networks import test_highway_files
 from nlk.plugin.sumo import NLKController
+from nlk.plugin.sumo.bench import spread_vehicles
 
 
 def rss_kb():
@@ -51,29 +52,11 @@ def main(n, duration, warmup, sample_every, seed=0):
     cfg = str(test_highway_files()["config"])
     api.start(["sumo", "-c", cfg, "--no-step-log", "--error-log", sys.argv[5] if len(sys.argv) > 5 else "/dev/null", "--seed", str(seed), "--collision.action", "warn"])
     try:
-        edges = list(api.route.getEdges("highway"))
-        lengths = [api.lane.getLength(f"{e}_0") for e in edges]
-        total = sum(lengths)
         api.vehicletype.copy("ego75", "rel")
         api.vehicletype.setSpeedDeviation("rel", 0.05)
         api.vehicletype.setImperfection("rel", 0.0)
-        per_lane = (n + 1) // 2
-        spacing = (total - 300.0) / per_lane
-        made = set()
-        for i in range(n):           # the road full at t = 0 ...
-            lane = i % 2
-            p = 50.0 + (i // 2) * spacing + (0.5 * spacing if lane else 0.0)
-            k = 0
-            while k < len(edges) - 1 and p > lengths[k] - 10.0:
-                p -= lengths[k]
-                k += 1
-            p = min(max(p, 5.0), lengths[k] - 10.0)
-            rid = f"rel_r{k}"
-            if rid not in made:
-                api.route.add(rid, edges[k:])
-                made.add(rid)
-            api.vehicle.add(f"v{i:05d}", rid, typeID="rel", depart="now", departLane=str(lane),
-                            departPos=f"{p:.2f}", departSpeed="desired")
+        # the road full at t = 0 ...
+        spacing = spread_vehicles(api, n, "rel", margin_m=300.0, id_format="v{:05d}", route_prefix="rel_r")
         # ... and kept full: as many enter as leave (one per spacing at the desired speed, per lane)
         period = spacing / 33.5
         ctrl = NLKController(api, ego_share=1.0, profiles=("balanced", "cautious", "aggressive"),

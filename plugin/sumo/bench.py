@@ -33,14 +33,21 @@ def _sumo_binary() -> str:
 
 def _add_demand(api, n: int) -> None:
     """``n`` vehicles spread evenly along both lanes of the whole route, departing now."""
-    edges = list(api.route.getEdges("highway"))
-    lengths = [api.lane.getLength(f"{e}_0") for e in edges]
-    total = sum(lengths)
     api.vehicletype.copy("DEFAULT_VEHTYPE", "bench")
     api.vehicletype.setSpeedDeviation("bench", 0.1)
     api.vehicletype.setMaxSpeed("bench", 40.0)
+    spread_vehicles(api, n, "bench")
+
+
+def spread_vehicles(api, n: int, type_id: str, margin_m: float = 200.0, id_format: str = "v{:04d}",
+                    route_prefix: str = "bench_r") -> float:
+    """Add ``n`` vehicles of ``type_id`` spread evenly along both lanes of route ``highway``
+    (departing now, at their desired speed); returns the spacing per lane (m)."""
+    edges = list(api.route.getEdges("highway"))
+    lengths = [api.lane.getLength(f"{e}_0") for e in edges]
+    total = sum(lengths)
     per_lane = (n + 1) // 2
-    spacing = (total - 200.0) / per_lane
+    spacing = (total - margin_m) / per_lane
     made = set()
     for i in range(n):
         lane = i % 2
@@ -50,12 +57,13 @@ def _add_demand(api, n: int) -> None:
             p -= lengths[k]
             k += 1
         p = min(max(p, 5.0), lengths[k] - 10.0)
-        rid = f"bench_r{k}"
+        rid = f"{route_prefix}{k}"
         if rid not in made:
             api.route.add(rid, edges[k:])
             made.add(rid)
-        api.vehicle.add(f"v{i:04d}", rid, typeID="bench", depart="now", departLane=str(lane),
+        api.vehicle.add(id_format.format(i), rid, typeID=type_id, depart="now", departLane=str(lane),
                         departPos=f"{p:.2f}", departSpeed="desired")
+    return spacing
 
 
 def measure(api_name: str = "libsumo", nlk: bool = True, n: int = 200, step_s: float = 0.1,

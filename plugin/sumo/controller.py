@@ -324,6 +324,15 @@ class NLKController(_Base):
         spd = np.fromiter((r[_VAR_SPEED] for r in rs), float, n)
         return lanes, pos, spd, missing
 
+    def _drop(self, rows, reasons, t, lanes, *arrays):
+        """Hand back the egos at ``rows`` (indices into this step's arrays, with one reason
+        each) and return ``lanes`` and ``arrays`` without them, or None when no ego is left."""
+        self._handback(rows, reasons, t)
+        if not self._n:
+            return None
+        keep = np.setdiff1d(np.arange(len(lanes)), rows)
+        return ([lanes[i] for i in keep], *(a[keep] for a in arrays))
+
     def _hand_back_sick(self, sick, lanes, pos, v, t):
         """Hand back egos whose model state is not finite or not sane; returns the kept rows."""
         bad = np.flatnonzero(sick).tolist()
@@ -346,22 +355,19 @@ class NLKController(_Base):
         api, fleet, lines = self.api, self.fleet, self.lines
         lanes, pos, v, missing = self._read(self.ids)
         if missing:
-            self._handback(missing, ["removed from the simulation (by another client?)"] * len(missing), t)
-            if not self._n:
+            kept = self._drop(missing, ["removed from the simulation (by another client?)"] * len(missing), t,
+                              lanes, pos, v)
+            if kept is None:
                 return
-            keep = np.setdiff1d(np.arange(len(lanes)), missing)
-            lanes = [lanes[i] for i in keep]
-            pos, v = pos[keep], v[keep]
+            lanes, pos, v = kept
             fleet = self.fleet
         slow = v < self.stop_speed
         if slow.any():
             bad = np.flatnonzero(slow).tolist()
-            self._handback(bad, [f"stopped (speed {v[i]:.2f} m/s)" for i in bad], t)
-            if not self._n:
+            kept = self._drop(bad, [f"stopped (speed {v[i]:.2f} m/s)" for i in bad], t, lanes, pos, v)
+            if kept is None:
                 return
-            keep = np.flatnonzero(~slow)
-            lanes = [lanes[i] for i in keep]
-            pos, v = pos[keep], v[keep]
+            lanes, pos, v = kept
             fleet = self.fleet
         # 0) a model state that is not finite or not sane (a fault) is never stepped or placed
         sick = ~fleet.healthy()
@@ -409,12 +415,10 @@ class NLKController(_Base):
                 self._sync_s(i)
             self._slane = list(lanes)
             if lost:
-                self._handback(lost, lost_why, t)
-                if not self._n:
+                kept = self._drop(lost, lost_why, t, lanes, pos, v)
+                if kept is None:
                     return
-                keep = np.setdiff1d(np.arange(len(lanes)), lost)
-                lanes = [lanes[i] for i in keep]
-                pos, v = pos[keep], v[keep]
+                lanes, pos, v = kept
                 fleet = self.fleet
         sline = self._sline
         s_sumo = self._sstart + pos * self._sfac
@@ -426,12 +430,11 @@ class NLKController(_Base):
         jump = ~np.isfinite(shift) | (np.abs(shift) > 5.0)
         if jump.any():
             bad = np.flatnonzero(jump).tolist()
-            self._handback(bad, [f"SUMO position {shift[i]:+.1f} m from the model's" for i in bad], t)
-            if not self._n:
+            kept = self._drop(bad, [f"SUMO position {shift[i]:+.1f} m from the model's" for i in bad], t,
+                              lanes, pos, v, shift, s_sumo, d_front)
+            if kept is None:
                 return
-            keep = np.flatnonzero(~jump)
-            lanes = [lanes[i] for i in keep]
-            pos, v, shift, s_sumo, d_front = pos[keep], v[keep], shift[keep], s_sumo[keep], d_front[keep]
+            lanes, pos, v, shift, s_sumo, d_front = kept
             fleet, veh = self.fleet, self.fleet.vehicle
         # move the model along its line by the shift (mm to cm): a translation along the
         # line's heading and a turn by the line's curvature keep d and the heading error
