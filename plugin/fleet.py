@@ -230,6 +230,15 @@ class Fleet:
         u = (np.asarray(s_m) - self._extra_s0[idx]) / self._extra_len[idx]
         return self._extra_from[idx] * (1.0 - smootherstep(u))
 
+    def ramp_time_left_s(self, idx, fraction: float = 0.5) -> np.ndarray:
+        """Time (s, at the current speeds, >= 0) until vehicles ``idx`` reach ``fraction`` of
+        their lane-change ramp (0.5: the middle, where a change between equal lanes crosses
+        the lane line); 0 for vehicles without a ramp."""
+        idx = np.atleast_1d(np.asarray(idx, int))
+        s_at = self._extra_s0[idx] + float(fraction) * self._extra_len[idx]
+        left = (s_at - self.s_m[idx]) / np.maximum(self._speed[idx], 1.0)
+        return np.where(self._extra_from[idx] != 0.0, np.maximum(left, 0.0), 0.0)
+
     # ------------------------------------------------------------------ membership
     _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "perception_every",
                "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m", "_ff_gain", "_ff_time", "inattentive",

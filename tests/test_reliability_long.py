@@ -151,14 +151,9 @@ def _check_memory(res, n):
     assert res["growth"] < 0.10, res                     # RSS flat after warm-up
 
 
-_COLLIDE = ("plugin/sumo/controller.py: NLK-steered vehicles collide in dense traffic: SUMO reports collisions "
-            "and emergency braking that the same demand without NLK does not have (0 of each), and the jams "
-            "they cause stop egos, each handed back with a warning. The lane switch by moveTo in _place and "
-            "lane changes run with setLaneChangeMode(0) do not check the gap on the target lane")
-
-
 def _check_clean(res):
     assert res["sumo_collisions"] == 0 and res["sumo_emergency_braking"] == 0, res
+    assert res["sumo_warnings"] == 0 and res["sumo_teleports"] == 0, res
     assert res["warnings"] == 0 and res["handbacks"] == 0, res["first_warnings"]
 
 
@@ -176,8 +171,8 @@ def test_short_fleet_memory_flat(short_fleet):
     _check_memory(short_fleet, 100)
 
 
-@pytest.mark.xfail(reason=_COLLIDE, strict=True)
 def test_short_fleet_no_collision_no_warning(short_fleet):
+    """No collision, emergency braking or other SUMO warning, no NLK warning or handback."""
     _check_clean(short_fleet)
 
 
@@ -197,7 +192,6 @@ def test_hour_fleet_memory_flat(hour_fleet):
 
 
 @pytest.mark.long
-@pytest.mark.xfail(reason=_COLLIDE, strict=True)
 def test_hour_fleet_no_collision_no_warning(hour_fleet):
     _check_clean(hour_fleet)
 

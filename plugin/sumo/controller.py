@@ -17,6 +17,8 @@ offset, heading error, yaw rate and sideslip. Each SUMO step (as a step listener
    route needs another lane) at once, over ``lane_change_s`` or less when the distance left
    on the lane demands it; with no room for a change of ``min_lane_change_s`` the vehicle is
    handed to SUMO's own lane-change model (one warning) and taken back on its route's lane.
+   A change starts only when the gaps on the target lane are acceptable now and at the
+   crossing, and is aborted (steered back) when they close before it (``accept_headway_s``).
    The SUMO lane is switched (``moveTo``) when the vehicle's front crosses into the new lane;
 6. write the lateral offset of the front bumper with ``setLateralLanePosition``.
 
@@ -55,9 +57,14 @@ _LCA_STRATEGIC = 8
 _LCA_REASONS = 8 | 16 | 32 | 64  # strategic, cooperative, speed gain, keep right
 _LCA_BLOCKED = 268459520
 _LCA_TRACI = 512
+# gap acceptance (times SUMO's secure gap): a lane change starts with 15 % more, and goes on
+# (is not aborted, crosses the lane line) with at least 90 %: SUMO's Krauss follower brakes
+# harder than its comfortable deceleration only below about that at 0.1 s steps
+_START_GAP_FACTOR = 1.15
+_GO_GAP_FACTOR = 0.9
 # per-ego arrays of the controller, parallel to the fleet
 _PER_EGO = ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_urgent", "_cooldown", "_intent_since",
-            "speed_mps", "_sline", "_sstart", "_sfac", "_jlo", "_jhi", "_written")
+            "speed_mps", "_sline", "_sstart", "_sfac", "_jlo", "_jhi", "_written", "_room_until")
 
 
 @dataclass
@@ -114,6 +121,14 @@ class NLKController(_Base):
         SUMO's own lane-change model (one warning) and taken back on a lane of its route.
     intent_hz : float
         How often each ego's lane-change wishes are read from SUMO (Hz, staggered over the egos).
+    accept_headway_s : float
+        Gap acceptance: a lane change starts only while the gaps to the vehicles ahead and
+        behind on the target lane, now and when the front will cross the lane line (at
+        constant speeds), are at least 1.15 times (SUMO's secure gap of the car-following
+        model plus this headway (s) times the speed of the rear vehicle of the pair), and goes
+        on while 0.9 times that holds until the crossing; a gap that closes earlier aborts the
+        change (the driver steers back). A driver whose route needs the change and who has a
+        car beside-ahead slows down a little to drop in behind it.
     lateral_tolerance_m : float, optional
         Write the lateral offset to SUMO only when it changed by at least this much (m);
         default 0 with libsumo (every step), 0.01 with TraCI (each write is a round trip).
@@ -123,7 +138,8 @@ class NLKController(_Base):
 
     def __init__(self, api=None, egos=None, profiles=("balanced",), ego_share: float = 0.0,
                  use_params: bool = True, seed: int = 0, lane_change_s: float = 6.0,
-                 min_lane_change_s: float = 3.0, intent_hz: float = 4.0, lateral_tolerance_m=None,
+                 min_lane_change_s: float = 3.0, intent_hz: float = 4.0, accept_headway_s: float = 0.0,
+                 lateral_tolerance_m=None,
                  stop_speed_mps: float = 0.5, resume_speed_mps: float = 3.0, recorder=None,
                  dt_s: float = 0.01) -> None:
         self.api = _api_module(api)
@@ -142,6 +158,9 @@ class NLKController(_Base):
         self.lane_change_s = float(lane_change_s)
         self.min_lane_change_s = float(min_lane_change_s)
         self.intent_hz = float(intent_hz)
+        self.accept_headway_s = float(accept_headway_s)
+        self._gap_range_m = 200.0
+        self._watch_every = 1
         if lateral_tolerance_m is None:
             lateral_tolerance_m = 0.0 if getattr(self.api, "__name__", "") == "libsumo" else 0.01
         self.lateral_tolerance_m = float(lateral_tolerance_m)
@@ -162,7 +181,8 @@ class NLKController(_Base):
         self._decided: dict = {}     # id -> profile or None (not an ego)
         self._lcmode: dict = {}
         self._subscribed = False
-        self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "wall_update_s": 0.0, "wall_core_s": 0.0}
+        self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "lane_changes_aborted": 0,
+                         "wall_update_s": 0.0, "wall_core_s": 0.0}
         # per-ego state (parallel to fleet order)
         self._chain: list = []       # chain the model keeps (fleet.line)
         self._schain: list = []      # chain of the lane SUMO has the vehicle on
@@ -175,6 +195,7 @@ class NLKController(_Base):
         self._urgent = np.zeros(0, bool)
         self._cooldown = np.zeros(0)
         self._intent_since = np.full(0, np.nan)
+        self._room_until = np.zeros(0)   # until when a slow-down to make room runs (s)
         self.speed_mps = np.zeros(0)   # SUMO speed of each ego over the current step (m/s)
         self._slane: list = []       # SUMO lane id at the last read
         self._sline = np.zeros(0, int)   # line, start and length factor of that lane in _schain
@@ -264,6 +285,8 @@ class NLKController(_Base):
         except Exception:  # pragma: no cover
             dt = 0.1
         self._intent_every = max(1, int(round(1.0 / (self.intent_hz * dt)))) if self.intent_hz > 0 else 1
+        # gaps of running lane changes are watched at about 10 Hz
+        self._watch_every = max(1, int(round(0.1 / dt)))
 
     # ------------------------------------------------------------------ main update
     def update(self) -> None:
@@ -453,6 +476,8 @@ class NLKController(_Base):
             if not self._n:
                 return
             s_sumo, d_front = np.delete(s_sumo, gone), np.delete(d_front, gone)
+        if self._changing.any() and self.counters["steps"] % self._watch_every == 0:
+            self._watch_lane_changes(t)
         # 6) lateral offset of the front bumper on the SUMO lane (the shift along the lane
         # leaves it as projected above); switch the SUMO lane at the crossing
         self._place(t, None, s_sumo, d_front)
@@ -499,8 +524,19 @@ class NLKController(_Base):
             ri = int(self.api.vehicle.getRouteIndex(vid))
         except Exception:
             return None, None
-        edge = self.net.lane(lane_id).edge
-        if lane_id.startswith(":"):
+        ln = self.net.lane(lane_id)
+        edge = ln.edge
+        if ln.internal:
+            # a junction lane belongs to no route edge: return the index of the edge before the
+            # junction (SUMO's route index may already point past it: the front is measured)
+            nxt, hops = ln, 0
+            while nxt.internal and nxt.links and hops < 16:
+                nxt = self.net.lane(nxt.links[0][1] or nxt.links[0][0])
+                hops += 1
+            if not nxt.internal:
+                for k in range(max(ri - 1, 0), len(route)):
+                    if route[k] == nxt.edge:
+                        return route, max(k - 1, 0)
             return route, max(ri, 0)
         if 0 <= ri < len(route) and route[ri] == edge:
             return route, ri
@@ -591,6 +627,18 @@ class NLKController(_Base):
             target = self.net.neighbour(lanes[i], want)
             if target is None:
                 continue
+            lead = float(fleet.profiles[i].path.lead_s)
+            block = self._gap_block(i, target, lead + 0.5 * dur, _START_GAP_FACTOR)
+            if block:
+                # no gap yet: the wish is read again at the next glance; a driver who must
+                # change (the route needs it) and has a car beside-ahead drops back behind it
+                if strategic and block == "leader" and t >= self._room_until[i]:
+                    self._room_until[i] = t + 3.0
+                    try:
+                        V.slowDown(vid, max(float(self.speed_mps[i]) - 3.0, 0.7 * float(self.speed_mps[i])), 3.0)
+                    except Exception:
+                        pass
+                continue
             route, ri = self._route(vid, target)
             if route is None:
                 continue
@@ -621,6 +669,103 @@ class NLKController(_Base):
         if give_up:
             self._handback(give_up, why, t)
         return give_up
+
+    def _gap_ok(self, i: int, target: str | None, t_cross_s: float, factor: float = 1.0) -> bool:
+        """Whether ego i may (go on) change lanes onto ``target``; see :meth:`_gap_block`."""
+        return not self._gap_block(i, target, t_cross_s, factor)
+
+    def _gap_block(self, i: int, target: str | None, t_cross_s: float, factor: float = 1.0) -> str:
+        """What keeps ego i from (going on) changing lanes onto lane ``target`` (on its SUMO lane's
+        edge): every gap to the vehicles ahead and behind on ``target`` (and the lanes just
+        before and after it, and egos changing onto it from its other side), now and
+        ``t_cross_s`` from now at constant speeds, is at least ``factor`` times SUMO's secure
+        gap plus ``accept_headway_s`` of headway (a change starts with ``factor`` 1.15 and goes
+        on while 0.9 holds, so equal speeds cannot start and abort it again and again).
+
+        Returns "" (the gaps are fine), "leader" or "follower" (the vehicle whose gap is too
+        short; "follower" also when it cannot be judged now). Gaps are measured from lane
+        positions (``vehicle.getNeighbors`` is not used: with lateral offsets across lane
+        lines it makes SUMO warn about back positions).
+        """
+        if target is None:
+            return ""           # on a junction lane: judged again once past it
+        V, L, net = self.api.vehicle, self.api.lane, self.net
+        vid = self.ids[i]
+        rng = self._gap_range_m
+        try:
+            p = float(V.getLanePosition(vid))
+            cands = [(nid, float(V.getLanePosition(nid))) for nid in L.getLastStepVehicleIDs(target)]
+            tl = net.lane(target)
+            if p + rng > tl.length:                     # the lanes after it
+                for to, via in tl.links:
+                    off = tl.length
+                    if via:
+                        cands += [(nid, off + float(V.getLanePosition(nid))) for nid in L.getLastStepVehicleIDs(via)]
+                        off += net.lane(via).length
+                    cands += [(nid, off + float(V.getLanePosition(nid))) for nid in L.getLastStepVehicleIDs(to)]
+            if p - rng < 0.0:                           # and before it
+                for ln, end in net.behind(target, rng):
+                    off = end - net.lane(ln).length
+                    cands += [(nid, off + float(V.getLanePosition(nid))) for nid in L.getLastStepVehicleIDs(ln)]
+            # egos steering onto the same lane from its other side (or from ours) are counted
+            # as if there already
+            edge = tl.edge
+            for k in np.flatnonzero(self._changing).tolist():
+                if k != i and self._schain[k] is not self._chain[k] and \
+                        net.neighbour(self._slane[k], int(self._lc_dir[k])) == target and \
+                        net.lane(self._slane[k]).edge == edge:
+                    cands.append((self.ids[k], float(V.getLanePosition(self.ids[k]))))
+            ve = float(self.speed_mps[i])
+            len_e = float(V.getLength(vid))
+            hw, tc = self.accept_headway_s, max(float(t_cross_s), 0.0)
+            for nid, x in cands:
+                if nid == vid or abs(x - p) > rng:
+                    continue
+                vo = float(V.getSpeed(nid))
+                if x >= p:     # its front ahead of ours: a leader
+                    gap = x - float(V.getLength(nid)) - p - float(V.getMinGap(vid))
+                    need = factor * (float(V.getSecureGap(vid, ve, vo, float(V.getDecel(nid)), nid)) + hw * ve)
+                    if min(gap, gap + (vo - ve) * tc) < need:
+                        return "leader"
+                else:          # a follower
+                    gap = p - len_e - x - float(V.getMinGap(nid))
+                    need = factor * (float(V.getSecureGap(nid, vo, ve, float(V.getDecel(vid)), vid)) + hw * vo)
+                    if min(gap, gap + (ve - vo) * tc) < need:
+                        return "follower"
+        except Exception:   # a vehicle left between the calls: judge again next time
+            return "follower"
+        return ""
+
+    def _target(self, i: int) -> str | None:
+        """The lane ego i's running lane change goes to, beside its SUMO lane (None on a junction)."""
+        return self.net.neighbour(self._slane[i], int(self._lc_dir[i]))
+
+    def _watch_lane_changes(self, t: float) -> None:
+        """Abort running lane changes whose gap closes before the front crosses the lane line."""
+        pending = [i for i in np.flatnonzero(self._changing).tolist() if self._schain[i] is not self._chain[i]]
+        if not pending:
+            return
+        left = self.fleet.ramp_time_left_s(np.array(pending), 0.5)
+        bad = [i for i, tl in zip(pending, left.tolist()) if not self._gap_ok(i, self._target(i), tl, _GO_GAP_FACTOR)]
+        if bad:
+            self._abort_lane_changes(bad, t)
+
+    def _abort_lane_changes(self, idx, t: float) -> None:
+        """Steer egos ``idx`` (lane change started, lane line not crossed) back to their SUMO lane."""
+        idx = [int(i) for i in idx]
+        for i in idx:
+            ch, sch = self._chain[i], self._schain[i]
+            # keep the distance along the route: base + s is the same on parallel lanes
+            self._base[i] += ch.starts[min(self._j[i], len(ch.starts) - 1)] - sch.starts[self._sj[i]]
+            self._chain[i] = sch
+            self._j[i] = self._sj[i]
+            self._sync_j(i)
+            self._changing[i] = False
+            self._cooldown[i] = t + 3.0
+            self._intent_since[i] = np.nan
+            self.events.append(Event(t, self.ids[i], "lane_change", "aborted (the gap on the target lane closed)"))
+        self.fleet.change_line(np.array(idx), np.array([self._schain[i].line for i in idx]), self.min_lane_change_s)
+        self.counters["lane_changes_aborted"] += len(idx)
 
     def _sumo_lane_change(self, i: int, lane_id: str, t: float) -> bool:
         """SUMO put ego i on ``lane_id`` itself: follow that lane from now on (continuous)."""
@@ -672,7 +817,13 @@ class NLKController(_Base):
                 ii = idx[kk]
                 st, dt_ = lines.project(fleet.line[ii], fx[kk], fy[kk], s_hint=fleet.s_m[ii] + self._f2cg[ii],
                                         hint_is_close=True)
-                for m in np.flatnonzero(np.abs(dt_) < np.abs(d_f[kk])).tolist():
+                cross = np.flatnonzero(np.abs(dt_) < np.abs(d_f[kk])).tolist()
+                # the gaps once more, for all before any moveTo (a moved vehicle is not in a
+                # consistent state for its neighbours' queries until the next SUMO step)
+                ok = [self._gap_ok(int(ii[m]), self._target(int(ii[m])), 0.0, _GO_GAP_FACTOR) for m in cross]
+                if not all(ok):
+                    self._abort_lane_changes([int(ii[m]) for m, g in zip(cross, ok) if not g], t)
+                for m in [m for m, g in zip(cross, ok) if g]:
                     k, i = int(kk[m]), int(ii[m])
                     ch = self._chain[i]
                     j = ch.lane_at(st[m])
@@ -800,6 +951,7 @@ class NLKController(_Base):
         self._jlo = np.concatenate([self._jlo, np.full(k, -np.inf)])
         self._jhi = np.concatenate([self._jhi, [c.starts[1] if len(c.starts) > 1 else np.inf for c in chains]])
         self._written = np.concatenate([self._written, np.full(k, np.nan)])
+        self._room_until = np.concatenate([self._room_until, np.zeros(k)])
         self._n = len(self.ids)
         for vid in ok_ids:
             kind = "retake" if vid in self._handed and self._handed[vid][1] != "slow" else "attach"

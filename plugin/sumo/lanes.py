@@ -68,6 +68,7 @@ class LaneNetwork:
         self._chains: dict[tuple, Chain] = {}
         self._lane_count: dict[str, int] = {}
         self.by_line: dict[int, Chain] = {}
+        self._behind: dict = {}
 
     # ------------------------------------------------------------------ lanes
     def lane(self, lane_id: str) -> Lane:
@@ -126,6 +127,53 @@ class LaneNetwork:
             left = min(left, self._room(ln, +1))
             right = min(right, self._room(ln, -1))
         return (0.0 if not np.isfinite(left) else float(left)), (0.0 if not np.isfinite(right) else float(right))
+
+    def behind(self, lane_id: str, range_m: float) -> list:
+        """Lanes that lead into ``lane_id`` (through junction-internal lanes), up to
+        ``range_m`` back: ``(lane id, position of that lane's end in lane_id's coordinates)``
+        pairs (the end is at 0 or before: a position q on that lane is ``end - length + q``
+        on ``lane_id``). Cached: the network does not change during a run."""
+        key = (lane_id, float(range_m))
+        hit = self._behind.get(key)
+        if hit is not None:
+            return hit
+        out, todo, seen = [], [(lane_id, 0.0)], {lane_id}
+        while todo:
+            cur, start = todo.pop()          # `start`: where `cur` begins on lane_id
+            if -start >= range_m:
+                continue
+            for pid in self._incoming(cur):
+                if pid in seen:
+                    continue
+                seen.add(pid)
+                out.append((pid, start))
+                todo.append((pid, start - self.lane(pid).length))
+        self._behind[key] = out
+        return out
+
+    def _incoming(self, lane_id: str) -> list:
+        """Lanes with a connection (or internal continuation) into ``lane_id``."""
+        ln = self.lane(lane_id)
+        api = self.api
+        if ln.internal:
+            # an internal lane is entered from the normal lanes whose link goes through it
+            junction = lane_id[1:].rsplit("_", 2)[0]
+            edges = api.junction.getIncomingEdges(junction)
+        else:
+            edges = api.junction.getIncomingEdges(api.edge.getFromJunction(ln.edge))
+        out = []
+        for e in edges:
+            for k in range(self.lane_count(e)):
+                cand = self.lane(f"{e}_{k}")
+                for to, via in cand.links:
+                    if ln.internal and via == lane_id:
+                        out.append(cand.id)
+                    elif not ln.internal and to == lane_id:
+                        # through the internal lane(s) when there are any
+                        out.append(via if via else cand.id)
+        # internal lanes of a connection are entered from each other: a via lane found above
+        # may itself be the last of a chain of internal lanes; good enough for gaps
+        return list(dict.fromkeys(out))
 
     # ------------------------------------------------------------------ chains
     def _ahead(self, start: str, route, ri: int, need_m: float):

@@ -1,0 +1,125 @@
+"""Gap acceptance of NLK lane changes with real libsumo: a change does not start beside a car,
+is aborted when a fast car closes the gap before the crossing, and never collides."""
+
+import pytest
+
+libsumo = pytest.importorskip("libsumo")
+
+from nlk.networks import test_highway_files
+from nlk.plugin.sumo import NLKController
+
+
+def _start():
+    libsumo.start(["sumo", "-c", str(test_highway_files()["config"]), "--no-step-log",
+                   "--collision.action", "warn", "--error-log", "/dev/null"])
+    libsumo.vehicletype.copy("ego75", "g")
+    libsumo.vehicletype.setImperfection("g", 0.0)
+
+
+def _add(vid, lane, pos, speed):
+    libsumo.vehicle.add(vid, "highway", typeID="g", depart="0", departLane=str(lane), departPos=str(pos),
+                        departSpeed=str(speed))
+
+
+def _hold(vid, speed):
+    libsumo.vehicle.setSpeedMode(vid, 0)
+    libsumo.vehicle.setLaneChangeMode(vid, 0)
+    libsumo.vehicle.setSpeed(vid, speed)
+
+
+def _gap(front, rear):
+    """Bumper-to-bumper gap (m) from ``rear``'s front to ``front``'s back (same edge)."""
+    V = libsumo.vehicle
+    return V.getLanePosition(front) - V.getLength(front) - V.getLanePosition(rear)
+
+
+def test_no_lane_change_beside_a_car_until_the_gap_opens():
+    """Ego on the left lane is asked to change right with a car beside it: it waits; once the
+    car has dropped back far enough it changes, never closer than SUMO's secure gap."""
+    _start()
+    lid = None
+    try:
+        _add("ego", 1, 300, 30.0)
+        _add("side", 0, 302, 30.0)
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=1)
+        lid = libsumo.addStepListener(c)
+        collisions, start_gap = 0, None
+        for k in range(400):
+            libsumo.simulationStep()
+            t = libsumo.simulation.getTime()
+            if k == 0:
+                _hold("side", 30.0)
+                libsumo.vehicle.setSpeed("ego", 30.0)
+            if t == 2.0:
+                c.request_lane_change("ego", -1)
+            if t == 10.0:
+                _hold("side", 25.0)      # drops back: the gap opens at 5 m/s
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            starts = [e for e in c.events if e.kind == "lane_change" and not e.reason.startswith("aborted")]
+            if starts and start_gap is None:
+                start_gap = _gap("ego", "side")
+                start_t = t
+        assert start_gap is not None, c.events
+        assert start_t > 10.0                                   # not while the car was beside
+        secure = libsumo.vehicle.getSecureGap("side", 25.0, 30.0, libsumo.vehicle.getDecel("ego"), "ego")
+        assert start_gap - libsumo.vehicle.getMinGap("side") >= secure
+        assert libsumo.vehicle.getLaneIndex("ego") == 0         # and it got there
+        assert collisions == 0
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+
+
+def test_lane_change_aborted_when_a_fast_car_closes_the_gap():
+    """The gap behind is fine when the change starts; a car behind on the target lane then
+    speeds up: the driver steers back to its lane before the crossing, no collision."""
+    _start()
+    lid = None
+    try:
+        _add("ego", 1, 400, 30.0)
+        _add("fast", 0, 330, 30.0)
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=1)
+        lid = libsumo.addStepListener(c)
+        collisions = 0
+        for k in range(300):
+            libsumo.simulationStep()
+            t = libsumo.simulation.getTime()
+            if k == 0:
+                _hold("fast", 30.0)
+                libsumo.vehicle.setSpeed("ego", 30.0)
+            if t == 2.0:
+                c.request_lane_change("ego", -1)
+            started = [e for e in c.events if e.kind == "lane_change"]
+            if started and libsumo.vehicle.getSpeed("fast") < 40.0:
+                _hold("fast", 45.0)
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+        kinds = [e.reason for e in c.events if e.kind == "lane_change"]
+        assert kinds and kinds[0].startswith("right"), c.events
+        assert any(r.startswith("aborted") for r in kinds), kinds
+        assert c.counters["lane_changes_aborted"] >= 1
+        assert collisions == 0
+        assert libsumo.vehicle.getLaneIndex("fast") == 0
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+
+
+def test_lane_sequence_from_a_junction_lane_continues_along_the_route():
+    """A chain built from a junction-internal lane (a line continued while the centre of
+    gravity is on the junction and SUMO's route index already names the next edge) goes on
+    along the route instead of ending after the junction."""
+    _start()
+    try:
+        _add("ego", 0, 10, 30.0)
+        libsumo.simulationStep()
+        libsumo.vehicle.moveTo("ego", "s21_0", 20.0)
+        libsumo.simulationStep()
+        c = NLKController(libsumo, seed=1)
+        route, ri = c._route("ego", ":n21_0_0")
+        assert route[ri] == "s20"
+        ch = c.net.chain_from(":n21_0_0", route, ri)
+        assert ch.lanes[:2] == (":n21_0_0", "s21_0") and "s22_0" in ch.lanes
+    finally:
+        libsumo.close()
