@@ -160,6 +160,8 @@ class NLKController(_Base):
         self.intent_hz = float(intent_hz)
         self.accept_headway_s = float(accept_headway_s)
         self._gap_range_m = 200.0
+        self._subs: dict = {}           # this step's subscription results of the egos
+        self._vinfo_cache: dict = {}    # id -> (length, minGap, decel), dropped on arrival
         self._watch_every = 1
         if lateral_tolerance_m is None:
             lateral_tolerance_m = 0.0 if getattr(self.api, "__name__", "") == "libsumo" else 0.01
@@ -314,6 +316,7 @@ class NLKController(_Base):
                 self._handback([g[0] for g in gone], [g[1] for g in gone], t)
         for v in arrived:
             self._handed.pop(v, None)
+            self._vinfo_cache.pop(v, None)
         # --- read and advance existing egos
         if self._n:
             self._advance(t)
@@ -336,6 +339,7 @@ class NLKController(_Base):
     def _read(self, ids):
         """Lane id, lane position and speed of ``ids`` (subscription results)."""
         res = self.api.vehicle.getAllSubscriptionResults()
+        self._subs = res
         rs = [res.get(v) for v in ids]
         missing = [i for i, r in enumerate(rs) if r is None]
         if missing:
@@ -591,6 +595,8 @@ class NLKController(_Base):
             strategic = blocked = False
             if not want and due[i] and not lanes[i].startswith(":"):
                 for direction, bit in ((1, _LCA_LEFT), (-1, _LCA_RIGHT)):
+                    if self.net.neighbour(lanes[i], direction) is None:
+                        continue        # no lane on that side: nothing to ask (a call saved)
                     st = V.getLaneChangeState(vid, direction)
                     s = st[1] if st[1] & _LCA_TRACI else st[0]
                     if (s & bit) and (s & _LCA_REASONS) and not (s & (_LCA_LEFT + _LCA_RIGHT - bit)):
@@ -635,9 +641,11 @@ class NLKController(_Base):
                 if strategic and block == "leader" and t >= self._room_until[i]:
                     self._room_until[i] = t + 3.0
                     try:
-                        V.slowDown(vid, max(float(self.speed_mps[i]) - 3.0, 0.7 * float(self.speed_mps[i])), 3.0)
+                        V.slowDown(vid, max(float(self.speed_mps[i]) - 1.5, 0.8 * float(self.speed_mps[i])), 2.0)
                     except Exception:
                         pass
+                if not strategic:
+                    self._cooldown[i] = t + 0.5     # a tactical wish: glance again in 0.5 s
                 continue
             route, ri = self._route(vid, target)
             if route is None:
@@ -692,21 +700,29 @@ class NLKController(_Base):
         V, L, net = self.api.vehicle, self.api.lane, self.net
         vid = self.ids[i]
         rng = self._gap_range_m
+        subs = self._subs
+
+        def lane_pos(nid):      # egos' positions come with their subscriptions (no call)
+            r = subs.get(nid)
+            return float(r[_VAR_LANEPOSITION]) if r is not None else float(V.getLanePosition(nid))
+
+        def on(lane_id, off):
+            return [(nid, off + lane_pos(nid)) for nid in L.getLastStepVehicleIDs(lane_id)]
+
         try:
-            p = float(V.getLanePosition(vid))
-            cands = [(nid, float(V.getLanePosition(nid))) for nid in L.getLastStepVehicleIDs(target)]
+            p = lane_pos(vid)
+            cands = on(target, 0.0)
             tl = net.lane(target)
             if p + rng > tl.length:                     # the lanes after it
                 for to, via in tl.links:
                     off = tl.length
                     if via:
-                        cands += [(nid, off + float(V.getLanePosition(nid))) for nid in L.getLastStepVehicleIDs(via)]
+                        cands += on(via, off)
                         off += net.lane(via).length
-                    cands += [(nid, off + float(V.getLanePosition(nid))) for nid in L.getLastStepVehicleIDs(to)]
+                    cands += on(to, off)
             if p - rng < 0.0:                           # and before it
                 for ln, end in net.behind(target, rng):
-                    off = end - net.lane(ln).length
-                    cands += [(nid, off + float(V.getLanePosition(nid))) for nid in L.getLastStepVehicleIDs(ln)]
+                    cands += on(ln, end - net.lane(ln).length)
             # egos steering onto the same lane from its other side (or from ours) are counted
             # as if there already
             edge = tl.edge
@@ -714,27 +730,44 @@ class NLKController(_Base):
                 if k != i and self._schain[k] is not self._chain[k] and \
                         net.neighbour(self._slane[k], int(self._lc_dir[k])) == target and \
                         net.lane(self._slane[k]).edge == edge:
-                    cands.append((self.ids[k], float(V.getLanePosition(self.ids[k]))))
+                    cands.append((self.ids[k], lane_pos(self.ids[k])))
+            # the gap ahead and the gap behind: the nearest leader and follower within range
+            lead = min(((x, nid) for nid, x in cands if nid != vid and p <= x <= p + rng), default=None)
+            back = max(((x, nid) for nid, x in cands if nid != vid and p - rng <= x < p), default=None)
             ve = float(self.speed_mps[i])
-            len_e = float(V.getLength(vid))
             hw, tc = self.accept_headway_s, max(float(t_cross_s), 0.0)
-            for nid, x in cands:
-                if nid == vid or abs(x - p) > rng:
-                    continue
-                vo = float(V.getSpeed(nid))
-                if x >= p:     # its front ahead of ours: a leader
-                    gap = x - float(V.getLength(nid)) - p - float(V.getMinGap(vid))
-                    need = factor * (float(V.getSecureGap(vid, ve, vo, float(V.getDecel(nid)), nid)) + hw * ve)
-                    if min(gap, gap + (vo - ve) * tc) < need:
-                        return "leader"
-                else:          # a follower
-                    gap = p - len_e - x - float(V.getMinGap(nid))
-                    need = factor * (float(V.getSecureGap(nid, vo, ve, float(V.getDecel(vid)), vid)) + hw * vo)
-                    if min(gap, gap + (ve - vo) * tc) < need:
-                        return "follower"
+            if lead is not None:
+                x, nid = lead
+                vo = self._speed_of(nid)
+                length, _, decel = self._vinfo(nid)
+                gap = x - length - p - self._vinfo(vid)[1]
+                need = factor * (float(V.getSecureGap(vid, ve, vo, decel, nid)) + hw * ve)
+                if min(gap, gap + (vo - ve) * tc) < need:
+                    return "leader"
+            if back is not None:
+                x, nid = back
+                vo = self._speed_of(nid)
+                length_e, _, decel_e = self._vinfo(vid)
+                gap = p - length_e - x - self._vinfo(nid)[1]
+                need = factor * (float(V.getSecureGap(nid, vo, ve, decel_e, vid)) + hw * vo)
+                if min(gap, gap + (ve - vo) * tc) < need:
+                    return "follower"
         except Exception:   # a vehicle left between the calls: judge again next time
             return "follower"
         return ""
+
+    def _speed_of(self, vid: str) -> float:
+        r = self._subs.get(vid)
+        return float(r[_VAR_SPEED]) if r is not None else float(self.api.vehicle.getSpeed(vid))
+
+    def _vinfo(self, vid: str) -> tuple:
+        """(length, minGap, decel) of a vehicle, cached until it arrives (each is a round trip
+        through TraCI)."""
+        info = self._vinfo_cache.get(vid)
+        if info is None:
+            V = self.api.vehicle
+            info = self._vinfo_cache[vid] = (float(V.getLength(vid)), float(V.getMinGap(vid)), float(V.getDecel(vid)))
+        return info
 
     def _target(self, i: int) -> str | None:
         """The lane ego i's running lane change goes to, beside its SUMO lane (None on a junction)."""
