@@ -187,6 +187,9 @@ class PathParams:
 CURVE_CURVATURE = 2e-4
 #: Shortest curve the path model reacts to (m).
 MIN_CURVE_LENGTH_M = 30.0
+#: Total turn of a curve (rad, 20 deg) from which its preferred path has its full amplitude
+#: (swing, cut, exit); bends turning less get proportionally less (smootherstep).
+FULL_CUT_TURN_RAD = 0.35
 
 
 def find_curves(s: np.ndarray, kappa: np.ndarray, smooth_m: float = 20.0, threshold: float = CURVE_CURVATURE,
@@ -290,8 +293,11 @@ def preferred_offset(s: np.ndarray, kappa: np.ndarray, width_m: np.ndarray, path
     d = np.zeros_like(s)
     for c in find_curves(s, kappa):
         a, b, sg = c["start_m"], c["end_m"], c["sign"]
-        scale = min(1.0, float(np.sqrt(path.reference_radius_m * abs(c["kappa"]))))
         Lc = b - a
+        scale = min(1.0, float(np.sqrt(path.reference_radius_m * abs(c["kappa"]))))
+        # a slight bend (a few degrees, e.g. where imported lane shapes meet) is not cut as a
+        # curve is: the path's amplitude grows with the bend's total turn up to FULL_CUT_TURN_RAD
+        scale *= float(smootherstep(abs(c["kappa"]) * Lc / FULL_CUT_TURN_RAD))
         keys = [
             (a - path.approach_m, 0.0),
             (a - 0.25 * path.approach_m, -path.swing_m * scale),

@@ -429,6 +429,88 @@ class ReferenceLine:
         return self.lines.smoothed_curvature(self.id, window_m)
 
 
+def round_corners(points, max_deviation_m: float = 1.0, merge_m: float = 4.0, step_m: float = 1.0):
+    """Round the corners (kinks) of a polyline with circular arcs, as a driver would take them.
+
+    SUMO lane shapes meet at junctions with kinks (a heading step at one vertex); a reference
+    line with a kink asks for an infinite curvature. Each vertex is replaced by the arc tangent
+    to its two segments with the largest radius that (a) stays within ``max_deviation_m`` of
+    the vertex and (b) fits into half of each adjacent segment. A polyline that samples a
+    smooth curve is left within millimetres of itself (its vertices' arcs are the curve's own
+    radius); a real kink of angle theta gets radius ``max_deviation_m / (sec(theta/2) - 1)``.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        Polyline vertices (m), in driving order.
+    max_deviation_m : float
+        Largest distance between a vertex and its rounding arc (m).
+    merge_m : float
+        Vertices closer than this to the previous kept vertex are merged first (m), so the
+        short junction-internal lanes do not pin a kink.
+    step_m : float
+        Spacing of the arc points (m).
+
+    Returns
+    -------
+    points : ndarray, shape (M, 2)
+        The rounded polyline (first and last vertex kept).
+    source : ndarray of int, shape (M,)
+        For each output point, the index of the input vertex it comes from (for carrying
+        per-vertex data such as lane widths).
+    corners : list of (int, float, float)
+        For each rounded vertex turning by more than 1 degree: (input vertex index, turning
+        angle (rad, signed, positive left), radius of its arc (m)).
+    """
+    pts = np.asarray(points, float)
+    n = len(pts)
+    if n < 3:
+        return pts.copy(), np.arange(n), []
+    keep = [0]
+    for k in range(1, n - 1):
+        if np.hypot(*(pts[k] - pts[keep[-1]])) >= merge_m:
+            keep.append(k)
+    if np.hypot(*(pts[n - 1] - pts[keep[-1]])) < merge_m and len(keep) > 1:
+        keep.pop()
+    keep.append(n - 1)
+    idx = np.array(keep)
+    p = pts[idx]
+    if len(p) < 3:
+        return p, idx, []
+    seg = np.diff(p, axis=0)
+    L = np.hypot(seg[:, 0], seg[:, 1])
+    h = np.arctan2(seg[:, 1], seg[:, 0])
+    turn = np.angle(np.exp(1j * (h[1:] - h[:-1])))          # turning angle at vertices 1..m-2
+    out, src, corners = [p[0]], [idx[0]], []
+    for k in range(1, len(p) - 1):
+        th = float(turn[k - 1])
+        a = abs(th)
+        if a < 1e-6:
+            out.append(p[k])
+            src.append(idx[k])
+            continue
+        t_half = np.tan(a / 2.0)
+        r_dev = max_deviation_m / (1.0 / np.cos(a / 2.0) - 1.0)
+        r_fit = 0.5 * min(L[k - 1], L[k]) / t_half
+        r = min(r_dev, r_fit)
+        if a > np.radians(1.0):
+            corners.append((int(idx[k]), th, float(r)))
+        T = r * t_half                                       # tangent length
+        u0 = seg[k - 1] / L[k - 1]
+        a0 = p[k] - u0 * T                                   # arc start (on the incoming segment)
+        nrm = np.array([-u0[1], u0[0]]) * np.sign(th)        # towards the arc centre
+        c = a0 + nrm * r
+        phi0 = np.arctan2(a0[1] - c[1], a0[0] - c[0])
+        m = max(int(np.ceil(r * a / step_m)), 1)
+        ang = phi0 + np.sign(th) * a * np.arange(m + 1) / m
+        arc = c + r * np.column_stack([np.cos(ang), np.sin(ang)])
+        out.extend(arc)
+        src.extend([idx[k]] * len(arc))
+    out.append(p[-1])
+    src.append(idx[-1])
+    return np.array(out), np.array(src), corners
+
+
 def arc_polyline(radius_m: float, length_m: float, step_m: float = 1.0, left: bool = True,
                  start=(0.0, 0.0), heading_rad: float = 0.0) -> np.ndarray:
     """Points of a circular arc (for tests and examples), shape (N, 2)."""

@@ -15,11 +15,17 @@ lane length): ``s_line = start[j] + lanePos * factor[j]``.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..road import RoadLines
+from ..road import RoadLines, round_corners
+
+log = logging.getLogger("nlk.sumo")
+
+#: Lateral acceleration (m/s^2) above which a rounded kink of the lane shapes is reported.
+SHARP_LATERAL_ACCEL_MPS2 = 4.0
 
 
 @dataclass
@@ -58,8 +64,9 @@ class LaneNetwork:
     """Lane geometry read lazily through a SUMO API module (libsumo or traci), and chains."""
 
     def __init__(self, api, lines: RoadLines | None = None, ahead_m: float = 3000.0,
-                 min_ahead_m: float = 1500.0, back_m: float = 400.0) -> None:
+                 min_ahead_m: float = 1500.0, back_m: float = 400.0, corner_deviation_m: float = 1.0) -> None:
         self.api = api
+        self.corner_deviation_m = float(corner_deviation_m)
         self.lines = RoadLines(1.0) if lines is None else lines
         self.ahead_m = float(ahead_m)
         self.min_ahead_m = float(min_ahead_m)
@@ -69,6 +76,7 @@ class LaneNetwork:
         self._lane_count: dict[str, int] = {}
         self.by_line: dict[int, Chain] = {}
         self._behind: dict = {}
+        self._warned_corners: set = set()
 
     # ------------------------------------------------------------------ lanes
     def lane(self, lane_id: str) -> Lane:
@@ -127,6 +135,31 @@ class LaneNetwork:
             left = min(left, self._room(ln, +1))
             right = min(right, self._room(ln, -1))
         return (0.0 if not np.isfinite(left) else float(left)), (0.0 if not np.isfinite(right) else float(right))
+
+    def _warn_sharp(self, corners, raw, lanes) -> None:
+        """One warning per place where a kink of the lane shapes, even rounded, needs more
+        than ``SHARP_LATERAL_ACCEL_MPS2`` at the lane's speed limit (the network's junction
+        shapes, not the driver, are then the cause of large lateral excursions)."""
+        if not corners:
+            return
+        owner = np.repeat(np.arange(len(lanes)), [len(ln.shape) for ln in lanes])
+        for k, th, r in corners:
+            ln = lanes[int(owner[k])]
+            key = (round(float(raw[k, 0]), 0), round(float(raw[k, 1]), 0))
+            if key in self._warned_corners:
+                continue
+            try:
+                vmax = float(self.api.lane.getMaxSpeed(ln.id))
+            except Exception:  # pragma: no cover
+                continue
+            acc = vmax * vmax / r
+            if acc > SHARP_LATERAL_ACCEL_MPS2:
+                self._warned_corners.add(key)
+                log.warning("NLK: the lane shapes at %s turn by %.1f deg at (%.1f, %.1f): rounded within "
+                            "%.1f m of the lane centre that still needs %.1f m/s^2 of lateral acceleration at "
+                            "%.1f m/s; drivers will leave the lane centre there (smooth the network's "
+                            "junction shapes, e.g. netconvert --junctions.corner-detail)",
+                            ln.id, np.degrees(abs(th)), raw[k, 0], raw[k, 1], self.corner_deviation_m, acc, vmax)
 
     def behind(self, lane_id: str, range_m: float) -> list:
         """Lanes that lead into ``lane_id`` (through junction-internal lanes), up to
@@ -212,13 +245,23 @@ class LaneNetwork:
         ch = self._chains.get(ids)
         if ch is None:
             lanes = [self.lane(i) for i in ids]
-            pts = np.concatenate([ln.shape for ln in lanes])
-            starts = np.concatenate([[0.0], np.cumsum([ln.shape_len for ln in lanes])[:-1]])
-            factors = np.array([ln.shape_len / ln.length if ln.length > 0 else 0.0 for ln in lanes])
-            widths = np.concatenate([np.full(len(ln.shape), ln.width) for ln in lanes])
+            raw = np.concatenate([ln.shape for ln in lanes])
+            raw_w = np.concatenate([np.full(len(ln.shape), ln.width) for ln in lanes])
+            # kinks where lane shapes meet are rounded as a driver takes them (within
+            # corner_deviation_m of SUMO's lane centre); lane starts are measured on the result
+            pts, src, corners = round_corners(raw, self.corner_deviation_m)
+            widths = raw_w[src]
+            self._warn_sharp(corners, raw, lanes)
             left, right = self.clearances(lanes)
             line = self.lines.add(pts, widths, name="lanes " + ",".join(ids[:3]) + ("..." if len(ids) > 3 else ""),
                                   left_clearance_m=left, right_clearance_m=right)
+            first = np.array([ln.shape[0] for ln in lanes])
+            starts, _ = self.lines.project(np.full(len(lanes), line), first[:, 0], first[:, 1])
+            starts[0] = 0.0
+            starts = np.maximum.accumulate(starts)
+            ends = np.append(starts[1:], self.lines.length[line])
+            factors = np.array([(e - s0) / ln.length if ln.length > 0 else 0.0
+                                for s0, e, ln in zip(starts, ends, lanes)])
             ch = Chain(ids, starts, factors, line, float(self.lines.length[line]), 0.0, end,
                        {i: k for k, i in enumerate(ids)})
             self._chains[ids] = ch

@@ -1,0 +1,120 @@
+"""Kinked lane shapes (imported networks): rounded as a driver takes them, reported when
+still too sharp for the speed limit; `round_corners` itself checked without SUMO."""
+
+import logging
+import os
+import subprocess
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from nlk.plugin.road import arc_polyline, round_corners
+
+
+def _dist_to_polyline(q, v):
+    a, b = q[:-1], q[1:]
+    ab = b - a
+    u = np.clip(np.einsum("ij,ij->i", v - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    return np.hypot(*(a + u[:, None] * ab - v).T).min()
+
+
+def _headings(p):
+    d = np.diff(p, axis=0)
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def test_round_corners_removes_a_kink_within_the_deviation():
+    p = np.array([[0.0, 0.0], [600.0, 0.0], [1200.0, 42.0], [1800.0, 42.0]])
+    q, src, corners = round_corners(p, max_deviation_m=1.0)
+    assert_allclose(q[0], p[0]) and assert_allclose(q[-1], p[-1])
+    steps = np.abs(np.angle(np.exp(1j * np.diff(_headings(q)))))
+    assert steps.max() < np.radians(0.5)
+    # the arc passes within 1 m of each kink vertex and never further than that from the polyline
+    for v in p[1:3]:
+        assert 0.99 < _dist_to_polyline(q, v) <= 1.0 + 1e-3     # + the sagitta of 1 m chords
+    th = np.arctan2(42.0, 600.0)
+    assert [c[0] for c in corners] == [1, 2]
+    assert_allclose([c[1] for c in corners], [th, -th], rtol=1e-12)
+    assert_allclose(corners[0][2], 1.0 / (1.0 / np.cos(th / 2) - 1.0), rtol=1e-12)
+    assert src.min() == 0 and src.max() == 3 and np.all(np.diff(src) >= 0)
+
+
+def test_round_corners_leaves_a_sampled_curve_on_its_circle():
+    r = 620.0
+    p = arc_polyline(r, 600.0, 5.0)          # a left arc from the origin, heading +x
+    q, _, _ = round_corners(p, max_deviation_m=1.0)
+    centre = np.array([0.0, r])
+    assert np.abs(np.hypot(*(q - centre).T) - r).max() < 0.01
+    assert np.abs(np.hypot(*(p - centre).T) - r).max() < 1e-6
+
+
+def test_round_corners_merges_close_vertices_of_a_split_kink():
+    """A kink split over a short junction lane (two vertices 1.2 m apart) is one corner."""
+    p = np.array([[0.0, 0.0], [600.0, 0.0], [601.2, 0.08], [1200.0, 160.0]])
+    _, _, corners = round_corners(p, max_deviation_m=1.0)
+    assert len(corners) == 1 and abs(np.degrees(corners[0][1]) - np.degrees(np.arctan2(160.0, 600.0))) < 0.5
+
+
+libsumo = pytest.importorskip("libsumo")
+
+
+def _kinked_network(tmp, rise_m):
+    import sumo
+    (tmp / "k.nod.xml").write_text(
+        f'<nodes><node id="A" x="0" y="0"/><node id="B" x="600" y="0"/><node id="C" x="1200" y="{rise_m}"/>'
+        f'<node id="D" x="1800" y="{rise_m}"/></nodes>')
+    (tmp / "k.edg.xml").write_text(
+        '<edges><edge id="ab" from="A" to="B" numLanes="2" speed="33.5"/>'
+        '<edge id="bc" from="B" to="C" numLanes="2" speed="33.5"/>'
+        '<edge id="cd" from="C" to="D" numLanes="2" speed="33.5"/></edges>')
+    (tmp / "k.rou.xml").write_text(
+        '<routes><vType id="car" lcStrategic="0" lcSpeedGain="0" lcKeepRight="0"/>'
+        '<route id="r" edges="ab bc cd"/><vehicle id="ego" type="car" route="r" depart="0" departSpeed="max" '
+        'departLane="0"><param key="nlk.profile" value="aggressive"/></vehicle></routes>')
+    (tmp / "k.sumocfg").write_text(
+        '<configuration><input><net-file value="k.net.xml"/><route-files value="k.rou.xml"/></input>'
+        '<processing><lateral-resolution value="0.25"/></processing></configuration>')
+    subprocess.run([os.path.join(sumo.SUMO_HOME, "bin", "netconvert"), "-n", "k.nod.xml", "-e", "k.edg.xml",
+                    "-o", "k.net.xml"], cwd=tmp, check=True, capture_output=True)
+    return tmp / "k.sumocfg"
+
+
+def _drive(cfg, tmp):
+    from nlk.plugin.sumo import LogRecorder, NLKController
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log"])
+    lid = None
+    try:
+        rec = LogRecorder(tmp / "logs", keep=True)
+        c = NLKController(libsumo, recorder=rec, seed=1)
+        lid = libsumo.addStepListener(c)
+        while libsumo.simulation.getMinExpectedNumber() > 0:
+            libsumo.simulationStep()
+        c.close()
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return rec.frames()["ego"], c
+
+
+def test_slight_junction_kinks_are_driven_smoothly(tmp_path, caplog):
+    """Two 4 degree kinks at 33.5 m/s (typical of imported shapes): the driver stays within
+    0.6 m of the lane centre with under 10 degrees of steering, and nothing is reported
+    (unrounded, the same kinks threw the car 2.2 m off the centre with 14 degrees)."""
+    with caplog.at_level(logging.WARNING, logger="nlk.sumo"):
+        df, c = _drive(_kinked_network(tmp_path, 42.0), tmp_path)
+    assert np.abs(df.lateral_offset_m).max() < 0.6
+    assert np.abs(df.steering_wheel_deg).max() < 10.0
+    assert not [r for r in caplog.records if "lane shapes" in r.getMessage()]
+    assert [e.kind for e in c.events] == ["attach", "arrived"]
+
+
+def test_sharp_junction_kink_is_reported_once(tmp_path, caplog):
+    """Two 15 degree kinks at 33.5 m/s cannot be driven in the lane: each is reported once,
+    with the place and the lateral acceleration it needs; the run completes."""
+    with caplog.at_level(logging.WARNING, logger="nlk.sumo"):
+        df, c = _drive(_kinked_network(tmp_path, 160.0), tmp_path)
+    msgs = [r.getMessage() for r in caplog.records if "lane shapes" in r.getMessage()]
+    assert len(msgs) == 2 and all("turn by 14.9 deg" in m and "m/s^2" in m for m in msgs), msgs
+    assert ("ego", "arrived") in [(e.vehicle, e.kind) for e in c.events]
