@@ -61,6 +61,8 @@ _LCA_TRACI = 512
 # (is not aborted, crosses the lane line) with at least 90 %: SUMO's Krauss follower brakes
 # harder than its comfortable deceleration only below about that at 0.1 s steps
 _START_GAP_FACTOR = 1.15
+#: An ego whose front is further than max(lane width, this) from its lane centre has left it (m).
+LEFT_LANE_MIN_M = 3.0
 _GO_GAP_FACTOR = 0.9
 # per-ego arrays of the controller, parallel to the fleet
 _PER_EGO = ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_urgent", "_cooldown", "_intent_since",
@@ -433,6 +435,11 @@ class NLKController(_Base):
                 self._written[i] = np.nan       # on a new lane: write the offset again
                 j = self._schain[i].pos.get(ln, -1)
                 if j < 0:
+                    if ln == self._schain[i].tight_turn:
+                        lost.append(i)
+                        lost_why.append(f"junction turn {ln!r} of {self.net.tight_turn_m(ln):.0f} m radius "
+                                        f"(tighter than the driver model previews)")
+                        continue
                     # SUMO moved it to another lane: its own lane change, a TraCI request, moveTo
                     if not self._sumo_lane_change(i, ln, t):
                         lost.append(i)
@@ -881,10 +888,16 @@ class NLKController(_Base):
                 done = ii[fleet.extra_offset_at(fleet.s_m[ii], ii) == 0.0]
                 self._changing[done] = False
                 self._cooldown[done] = t + np.where(self._urgent[done], 0.5, 2.0)
-        ok = np.isfinite(d_f) & (np.abs(d_f) < 10.0)
+        # a front more than a lane width (at least 3 m) from its lane's centre has left the lane
+        # (a turn or kink sharper than the driver can take at SUMO's speed): SUMO takes over
+        width = lines.frame(self._sline[idx], s_f)[4]
+        lim = np.minimum(np.maximum(width, LEFT_LANE_MIN_M), 10.0)
+        ok = np.isfinite(d_f) & (np.abs(d_f) < lim)
         if not ok.all():
-            bad = list(idx[~ok])
-            self._handback(bad, ["model lateral offset not finite or beyond 10 m"] * len(bad), t)
+            bad = np.flatnonzero(~ok)
+            why = ["model lateral offset not finite" if not np.isfinite(d_f[k]) else
+                   f"left its lane ({d_f[k]:+.1f} m from the centre of a {width[k]:.1f} m lane)" for k in bad]
+            self._handback(list(idx[bad]), why, t)
             return
         ids = self.ids
         if self.lateral_tolerance_m > 0:

@@ -26,6 +26,12 @@ log = logging.getLogger("nlk.sumo")
 
 #: Lateral acceleration (m/s^2) above which a rounded kink of the lane shapes is reported.
 SHARP_LATERAL_ACCEL_MPS2 = 4.0
+#: How many such places get a warning each (the rest are logged at debug level).
+SHARP_WARNINGS = 3
+#: Junction turns with a smaller mean radius (m) are left to SUMO: a chain ends before them
+#: (the near/far-point driver previews 20 m and more, beyond such a turn); the ego is handed
+#: back there and taken back on the lane after the junction.
+MIN_TURN_RADIUS_M = 40.0
 
 
 @dataclass
@@ -51,6 +57,7 @@ class Chain:
     base_m: float = 0.0  # distance along the driven lane sequence of the line's start (logs)
     at_route_end: bool = False
     pos: dict = field(default_factory=dict)
+    tight_turn: str = ""  # the junction turn the chain stops before (left to SUMO), or ""
 
     def index_of(self, lane_id: str, hint: int = 0) -> int:
         j = self.pos.get(lane_id, -1)
@@ -76,7 +83,10 @@ class LaneNetwork:
         self._lane_count: dict[str, int] = {}
         self.by_line: dict[int, Chain] = {}
         self._behind: dict = {}
+        self._neighbours: dict = {}
         self._warned_corners: set = set()
+        self.sharp_corners = 0          # places reported by _warn_sharp
+        self._turn_radius: dict = {}
 
     # ------------------------------------------------------------------ lanes
     def lane(self, lane_id: str) -> Lane:
@@ -100,13 +110,20 @@ class LaneNetwork:
         return n
 
     def neighbour(self, lane_id: str, direction: int) -> str | None:
+        """The lane beside ``lane_id`` on its edge (+1 left, -1 right), None if there is none
+        or on a junction lane (cached)."""
+        key = (lane_id, direction)
+        try:
+            return self._neighbours[key]
+        except KeyError:
+            pass
         ln = self.lane(lane_id)
-        if ln.internal:
-            return None
         k = ln.index + direction
-        if 0 <= k < self.lane_count(ln.edge):
-            return f"{ln.edge}_{k}"
-        return None
+        nb = None
+        if not ln.internal and 0 <= k < self.lane_count(ln.edge):
+            nb = f"{ln.edge}_{k}"
+        self._neighbours[key] = nb
+        return nb
 
     def _room(self, ln: Lane, direction: int) -> float:
         """Width of the lane beside ``ln`` on the same edge (same direction), 0 if none or closed to cars."""
@@ -137,29 +154,51 @@ class LaneNetwork:
         return (0.0 if not np.isfinite(left) else float(left)), (0.0 if not np.isfinite(right) else float(right))
 
     def _warn_sharp(self, corners, raw, lanes) -> None:
-        """One warning per place where a kink of the lane shapes, even rounded, needs more
-        than ``SHARP_LATERAL_ACCEL_MPS2`` at the lane's speed limit (the network's junction
-        shapes, not the driver, are then the cause of large lateral excursions)."""
+        """Report places where a kink of the lane shapes, even rounded, needs more than
+        ``SHARP_LATERAL_ACCEL_MPS2`` at the speed limit of the lanes meeting there (the
+        network's shapes, not the driver, then cause large lateral excursions): one warning
+        each for the first ``SHARP_WARNINGS``, then at debug level (``sharp_corners`` counts)."""
         if not corners:
             return
         owner = np.repeat(np.arange(len(lanes)), [len(ln.shape) for ln in lanes])
         for k, th, r in corners:
-            ln = lanes[int(owner[k])]
+            j = int(owner[k])
             key = (round(float(raw[k, 0]), 0), round(float(raw[k, 1]), 0))
             if key in self._warned_corners:
                 continue
-            try:
-                vmax = float(self.api.lane.getMaxSpeed(ln.id))
+            try:   # the slower of the lanes that meet at the vertex (a turn's own speed limit)
+                vmax = min(float(self.api.lane.getMaxSpeed(lanes[m].id))
+                           for m in {max(j - 1, 0), j, min(j + 1, len(lanes) - 1)})
             except Exception:  # pragma: no cover
                 continue
             acc = vmax * vmax / r
-            if acc > SHARP_LATERAL_ACCEL_MPS2:
-                self._warned_corners.add(key)
-                log.warning("NLK: the lane shapes at %s turn by %.1f deg at (%.1f, %.1f): rounded within "
-                            "%.1f m of the lane centre that still needs %.1f m/s^2 of lateral acceleration at "
-                            "%.1f m/s; drivers will leave the lane centre there (smooth the network's "
-                            "junction shapes, e.g. netconvert --junctions.corner-detail)",
-                            ln.id, np.degrees(abs(th)), raw[k, 0], raw[k, 1], self.corner_deviation_m, acc, vmax)
+            if acc <= SHARP_LATERAL_ACCEL_MPS2:
+                continue
+            self._warned_corners.add(key)
+            self.sharp_corners += 1
+            level = logging.WARNING if self.sharp_corners <= SHARP_WARNINGS else logging.DEBUG
+            log.log(level, "NLK: the lane shapes at %s turn by %.1f deg at (%.1f, %.1f): rounded within "
+                    "%.1f m of the lane centre that still needs %.1f m/s^2 of lateral acceleration at "
+                    "%.1f m/s; drivers will leave the lane centre there (smooth the network's "
+                    "junction shapes, e.g. netconvert --junctions.corner-detail)%s",
+                    lanes[j].id, np.degrees(abs(th)), raw[k, 0], raw[k, 1], self.corner_deviation_m, acc, vmax,
+                    "; further places are logged at debug level" if self.sharp_corners == SHARP_WARNINGS else "")
+
+    def tight_turn_m(self, lane_id: str) -> float:
+        """Mean radius (m) of a junction-internal lane that turns by more than 30 degrees, inf
+        otherwise (cached)."""
+        r = self._turn_radius.get(lane_id)
+        if r is None:
+            ln = self.lane(lane_id)
+            r = np.inf
+            if ln.internal and len(ln.shape) > 1:
+                d = np.diff(ln.shape, axis=0)
+                h = np.arctan2(d[:, 1], d[:, 0])
+                turn = abs(float(np.sum(np.angle(np.exp(1j * np.diff(h)))))) if len(h) > 1 else 0.0
+                if turn > np.radians(30.0):
+                    r = ln.shape_len / turn
+            self._turn_radius[lane_id] = r
+        return r
 
     def behind(self, lane_id: str, range_m: float) -> list:
         """Lanes that lead into ``lane_id`` (through junction-internal lanes), up to
@@ -210,11 +249,12 @@ class LaneNetwork:
 
     # ------------------------------------------------------------------ chains
     def _ahead(self, start: str, route, ri: int, need_m: float):
-        """Lanes after ``start`` along the route until ``need_m`` of length is collected."""
+        """Lanes after ``start`` along the route until ``need_m`` of length is collected:
+        (lane ids, the route ends there, id of the tight junction turn it stops before or "")."""
         out = []
         got = 0.0
         cur = self.lane(start)
-        end = False
+        end, tight = False, ""
         while got < need_m:
             if cur.internal:
                 if not cur.links:
@@ -231,16 +271,19 @@ class LaneNetwork:
                     break
                 to, via = min(cands, key=lambda c: abs(int(c[0].rsplit("_", 1)[1]) - cur.index))
                 nxt = self.lane(via or to)
+            if nxt.internal and self.tight_turn_m(nxt.id) < MIN_TURN_RADIUS_M:
+                tight = nxt.id          # a turn the driver model cannot preview: SUMO takes it
+                break
             if not nxt.internal:
                 ri = ri + 1
             out.append(nxt.id)
             got += nxt.shape_len
             cur = nxt
-        return out, end
+        return out, end, tight
 
     def chain_from(self, lane_id: str, route, ri: int, history=(), base_m: float = 0.0) -> Chain:
         """The chain starting with ``history`` lanes then ``lane_id`` (route index ``ri``)."""
-        ahead, end = self._ahead(lane_id, route, ri, self.ahead_m)
+        ahead, end, tight = self._ahead(lane_id, route, ri, self.ahead_m)
         ids = tuple(history) + (lane_id,) + tuple(ahead)
         ch = self._chains.get(ids)
         if ch is None:
@@ -263,7 +306,7 @@ class LaneNetwork:
             factors = np.array([(e - s0) / ln.length if ln.length > 0 else 0.0
                                 for s0, e, ln in zip(starts, ends, lanes)])
             ch = Chain(ids, starts, factors, line, float(self.lines.length[line]), 0.0, end,
-                       {i: k for k, i in enumerate(ids)})
+                       {i: k for k, i in enumerate(ids)}, tight)
             self._chains[ids] = ch
             self.by_line[line] = ch
         # base distance is per vehicle (kept by the controller); return the shared chain
@@ -281,4 +324,4 @@ class LaneNetwork:
         return new, float(ch.starts[k])
 
     def needs_continuation(self, ch: Chain, j: int) -> bool:
-        return (not ch.at_route_end) and ch.length - ch.starts[j] < self.min_ahead_m
+        return (not ch.at_route_end) and not ch.tight_turn and ch.length - ch.starts[j] < self.min_ahead_m
