@@ -148,6 +148,31 @@ def test_nan_state_is_handed_back_once_and_the_run_goes_on(tmp_path, caplog):
 
 
 
+def test_ego_that_leaves_its_lane_is_handed_back_not_written_off_the_road(caplog):
+    """A model vehicle 5 m beside its lane (a turn it could not take): handed back once with
+    the offset in the warning, and no offset beyond max(lane width, 3 m) ever reaches SUMO."""
+    sim = _highway(egos={"a": "balanced", "b": "cautious"})
+    try:
+        _add_egos(("a", "b"))
+        with caplog.at_level(logging.WARNING, logger="nlk.sumo"):
+            sim.step_until(8.0)
+            i = sim.ctrl.egos.index("b")
+            h = sim.ctrl.fleet.vehicle.yaw_rad[i]
+            sim.ctrl.fleet.vehicle.x_m[i] -= 5.0 * np.sin(h)       # 5 m to the left, same heading
+            sim.ctrl.fleet.vehicle.y_m[i] += 5.0 * np.cos(h)
+            sim.api.vehicle.calls = []
+            sim.step_until(9.0)
+        ctrl = sim.ctrl
+    finally:
+        sim.close()
+    placed = [c[1][1] for c in sim.api.vehicle.calls if c[0] == "setLateralLanePosition"]
+    assert placed and max(abs(d) for d in placed) < 4.0
+    ev = [e for e in ctrl.events if e.vehicle == "b" and e.kind == "handback"]
+    assert len(ev) == 1 and ev[0].reason.startswith("left its lane (+5.") and "4.0 m lane" in ev[0].reason
+    assert _warnings_per_vehicle(caplog) == Counter({"b": 1})
+    assert "a" in ctrl.egos
+
+
 @pytest.mark.parametrize("step", [0.1, 0.01])
 def test_insane_state_is_handed_back_at_the_next_step(step):
     """A finite but insane model state: handed back at the next SUMO step, never placed in SUMO."""

@@ -118,3 +118,93 @@ def test_sharp_junction_kink_is_reported_once(tmp_path, caplog):
     msgs = [r.getMessage() for r in caplog.records if "lane shapes" in r.getMessage()]
     assert len(msgs) == 2 and all("turn by 14.9 deg" in m and "m/s^2" in m for m in msgs), msgs
     assert ("ego", "arrived") in [(e.vehicle, e.kind) for e in c.events]
+
+
+def test_tight_junction_turn_is_left_to_sumo_and_the_ego_taken_back(tmp_path, caplog):
+    """A right-angle turn at a junction (radius well under 40 m): the lane sequence ends
+    before it, SUMO drives the turn (one warning naming it), NLK takes the ego back on the
+    next edge and it arrives; the ego never leaves its lane."""
+    import sumo
+    (tmp_path / "t.nod.xml").write_text('<nodes><node id="A" x="0" y="0"/><node id="B" x="300" y="0"/>'
+                                        '<node id="C" x="300" y="300"/></nodes>')
+    (tmp_path / "t.edg.xml").write_text('<edges><edge id="ab" from="A" to="B" numLanes="1" speed="14"/>'
+                                        '<edge id="bc" from="B" to="C" numLanes="1" speed="14"/></edges>')
+    (tmp_path / "t.rou.xml").write_text(
+        '<routes><route id="r" edges="ab bc"/><vehicle id="ego" route="r" depart="0" departSpeed="max">'
+        '<param key="nlk.profile" value="balanced"/></vehicle></routes>')
+    (tmp_path / "t.sumocfg").write_text(
+        '<configuration><input><net-file value="t.net.xml"/><route-files value="t.rou.xml"/></input>'
+        '<processing><lateral-resolution value="0.25"/></processing></configuration>')
+    subprocess.run([os.path.join(sumo.SUMO_HOME, "bin", "netconvert"), "-n", "t.nod.xml", "-e", "t.edg.xml",
+                    "-o", "t.net.xml"], cwd=tmp_path, check=True, capture_output=True)
+    with caplog.at_level(logging.WARNING, logger="nlk.sumo"):
+        df, c = _drive(tmp_path / "t.sumocfg", tmp_path)
+    kinds = [e.kind for e in c.events]
+    assert kinds == ["attach", "handback", "retake", "arrived"], c.events
+    assert c.events[1].reason.startswith("junction turn ':B_0_0'") and "m radius" in c.events[1].reason
+    msgs = [r.getMessage() for r in caplog.records if r.getMessage().startswith("NLK: vehicle ego")]
+    assert len(msgs) == 1 and "junction turn" in msgs[0]
+    assert np.abs(df.lateral_offset_m).max() < 1.0
+
+
+def _urban(tmp):
+    import sumo
+    home = sumo.SUMO_HOME
+    subprocess.run([os.path.join(home, "bin", "netgenerate"), "--rand", "--rand.iterations", "60", "-L", "2",
+                    "--default.speed", "16", "--tls.guess", "true", "--seed", "3", "-o", "u.net.xml"],
+                   cwd=tmp, check=True, capture_output=True)
+    import sys
+    subprocess.run([sys.executable, os.path.join(home, "tools", "randomTrips.py"), "-n", "u.net.xml", "-o",
+                    "u.trips.xml", "-e", "600", "-p", "1.5", "--seed", "4", "--validate", "--fringe-factor", "5"],
+                   cwd=tmp, check=True, capture_output=True)
+    (tmp / "u.sumocfg").write_text(
+        '<configuration><input><net-file value="u.net.xml"/><route-files value="u.trips.xml"/></input>'
+        '<processing><lateral-resolution value="0.25"/></processing></configuration>')
+    return tmp / "u.sumocfg"
+
+
+def _urban_run(tmp, duration_s):
+    from nlk.plugin.sumo import NLKController
+    libsumo.start(["sumo", "-c", str(_urban(tmp)), "--no-step-log", "--collision.action", "warn",
+                   "--error-log", str(tmp / "err.log")])
+    lid = None
+    try:
+        c = NLKController(libsumo, ego_share=0.5, profiles=("balanced", "cautious", "aggressive"),
+                          use_params=False, seed=1)
+        lid = libsumo.addStepListener(c)
+        worst = 0.0
+        while libsumo.simulation.getTime() < duration_s and libsumo.simulation.getMinExpectedNumber() > 0:
+            libsumo.simulationStep()
+            for v in c.egos:
+                worst = max(worst, abs(libsumo.vehicle.getLateralLanePosition(v)))
+        c.close()
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return c, worst
+
+
+_ALLOWED = ("stopped", "junction turn", "no room to change lanes", "left its lane", "arrived",
+            "teleported by SUMO", "on lane")
+
+
+def _check_urban(c, worst):
+    kinds = {e.kind for e in c.events}
+    assert {"attach", "handback", "retake", "arrived"} <= kinds
+    bad = [e for e in c.events if e.kind == "handback" and not e.reason.startswith(_ALLOWED)]
+    assert not bad, bad[:5]
+    assert not [e for e in c.events if "not finite" in e.reason]
+    assert worst <= 3.2 + 1e-6      # never written beyond max(lane width 3.2 m, 3 m)
+
+
+def test_random_urban_network_short(tmp_path):
+    """netgenerate's random urban network with traffic lights, random trips, half the vehicles
+    NLK-steered, 150 s: no crash, only the designed hand-backs (red lights, tight turns), no
+    ego written off its lane."""
+    _check_urban(*_urban_run(tmp_path, 150.0))
+
+
+@pytest.mark.long
+def test_random_urban_network_ten_minutes(tmp_path):
+    _check_urban(*_urban_run(tmp_path, 700.0))

@@ -435,9 +435,14 @@ class NLKController(_Base):
                 self._written[i] = np.nan       # on a new lane: write the offset again
                 j = self._schain[i].pos.get(ln, -1)
                 if j < 0:
-                    if ln == self._schain[i].tight_turn:
+                    sch = self._schain[i]
+                    turn = sch.tight_turn
+                    if turn and (ln == turn or (old == sch.lanes[-1] and
+                                                self.net.lane(ln).edge != self.net.lane(old).edge)):
+                        # on the turn its lane sequence stops before, or already past it (a short
+                        # turn can be crossed within one SUMO step)
                         lost.append(i)
-                        lost_why.append(f"junction turn {ln!r} of {self.net.tight_turn_m(ln):.0f} m radius "
+                        lost_why.append(f"junction turn {turn!r} of {self.net.tight_turn_m(turn):.0f} m radius "
                                         f"(tighter than the driver model previews)")
                         continue
                     # SUMO moved it to another lane: its own lane change, a TraCI request, moveTo

@@ -32,6 +32,8 @@ SHARP_WARNINGS = 3
 #: (the near/far-point driver previews 20 m and more, beyond such a turn); the ego is handed
 #: back there and taken back on the lane after the junction.
 MIN_TURN_RADIUS_M = 40.0
+#: Straight run-out (m) added after a lane sequence that ends, for the driver's preview.
+RUN_OUT_M = 300.0
 
 
 @dataclass
@@ -184,10 +186,39 @@ class LaneNetwork:
                     lanes[j].id, np.degrees(abs(th)), raw[k, 0], raw[k, 1], self.corner_deviation_m, acc, vmax,
                     "; further places are logged at debug level" if self.sharp_corners == SHARP_WARNINGS else "")
 
+    def connection_radius_m(self, from_lane: str, via_lane: str) -> float:
+        """Mean radius (m) of the junction connection from ``from_lane`` through internal lane
+        ``via_lane`` (and the internal lanes after it) when it turns by more than 30 degrees:
+        the heading change from the end of ``from_lane`` to the end of the last internal lane
+        (kinks included) over their length; inf otherwise (cached)."""
+        key = (from_lane, via_lane)
+        r = self._turn_radius.get(key)
+        if r is None:
+            a = self.lane(from_lane).shape
+            h0 = np.arctan2(*(a[-1] - a[-2])[::-1]) if len(a) > 1 else 0.0
+            total, turn, cur, hops = 0.0, 0.0, self.lane(via_lane), 0
+            h_prev = h0
+            while cur.internal and hops < 16:
+                pts = cur.shape
+                if len(pts) > 1:
+                    d = np.diff(pts, axis=0)
+                    h = np.arctan2(d[:, 1], d[:, 0])
+                    turn += float(np.sum(np.angle(np.exp(1j * np.diff(np.concatenate([[h_prev], h]))))))
+                    h_prev = h[-1]
+                total += cur.shape_len
+                if not cur.links:
+                    break
+                cur = self.lane(cur.links[0][1] or cur.links[0][0])
+                hops += 1
+            r = total / abs(turn) if abs(turn) > np.radians(30.0) else np.inf
+            self._turn_radius[key] = r
+            self._turn_radius[via_lane] = min(r, self._turn_radius.get(via_lane, np.inf))
+        return r
+
     def tight_turn_m(self, lane_id: str) -> float:
         """Mean radius (m) of a junction-internal lane that turns by more than 30 degrees, inf
         otherwise (cached)."""
-        r = self._turn_radius.get(lane_id)
+        r = self._turn_radius.get(lane_id)       # set by connection_radius_m when known
         if r is None:
             ln = self.lane(lane_id)
             r = np.inf
@@ -271,7 +302,7 @@ class LaneNetwork:
                     break
                 to, via = min(cands, key=lambda c: abs(int(c[0].rsplit("_", 1)[1]) - cur.index))
                 nxt = self.lane(via or to)
-            if nxt.internal and self.tight_turn_m(nxt.id) < MIN_TURN_RADIUS_M:
+            if nxt.internal and not cur.internal and self.connection_radius_m(cur.id, nxt.id) < MIN_TURN_RADIUS_M:
                 tight = nxt.id          # a turn the driver model cannot preview: SUMO takes it
                 break
             if not nxt.internal:
@@ -295,6 +326,14 @@ class LaneNetwork:
             pts, src, corners = round_corners(raw, self.corner_deviation_m)
             widths = raw_w[src]
             self._warn_sharp(corners, raw, lanes)
+            if (end or tight) and len(pts) > 1:
+                # the sequence ends (route end, or a turn left to SUMO): a straight run-out along
+                # its last heading, for the driver's preview only (a far point clamped to the
+                # line's last vertex would swing the steering as the vehicle nears it)
+                u = pts[-1] - pts[-2]
+                u = u / max(float(np.hypot(*u)), 1e-9)
+                pts = np.vstack([pts, pts[-1] + u * RUN_OUT_M])
+                widths = np.append(widths, widths[-1])
             left, right = self.clearances(lanes)
             line = self.lines.add(pts, widths, name="lanes " + ",".join(ids[:3]) + ("..." if len(ids) > 3 else ""),
                                   left_clearance_m=left, right_clearance_m=right)
@@ -302,7 +341,9 @@ class LaneNetwork:
             starts, _ = self.lines.project(np.full(len(lanes), line), first[:, 0], first[:, 1])
             starts[0] = 0.0
             starts = np.maximum.accumulate(starts)
-            ends = np.append(starts[1:], self.lines.length[line])
+            last = lanes[-1].shape[-1]
+            s_last = float(self.lines.project(np.array([line]), last[:1], last[1:])[0][0])
+            ends = np.append(starts[1:], max(s_last, starts[-1]))
             factors = np.array([(e - s0) / ln.length if ln.length > 0 else 0.0
                                 for s0, e, ln in zip(starts, ends, lanes)])
             ch = Chain(ids, starts, factors, line, float(self.lines.length[line]), 0.0, end,
