@@ -144,9 +144,6 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     q = np.column_stack([s, s + Dn, s + dvp, s + dmin, s + dmax])
     L2 = line[:, None]
     qx, qy, qh, qk, qw = lines.frame(L2, q)
-    # the edge samples of the search snap to the nearest grid point (cheap gathers); the
-    # parabolic refinement below makes the extreme bearing smooth again
-    cx, cy, ch, cw, ck, dist = lines.grid_samples(L2, s[:, None] + dist, s)
     h, kap = qh[:, 0], qk[:, 0]
     dpsi = wrap_angle(yaw - h)
     cyaw, syaw = np.cos(yaw), np.sin(yaw)
@@ -159,39 +156,52 @@ def perceive(lines: RoadLines, line, x, y, yaw, speed_mps, near_distance_m, far_
     # mean curvature over the range, from the heading change (continuous in s)
     kmean = (qh[:, 4] - qh[:, 3]) / (dmax - dmin)
     side = np.where(np.abs(kmean) > STRAIGHT_CURVATURE, np.sign(kmean), 0.0)
-    off = 0.5 * cw * side[:, None]
-    ex, ey = cx - off * np.sin(ch), cy + off * np.cos(ch)
-    b, rng = _bearing(ex, ey, x[:, None], y[:, None], cyaw[:, None], syaw[:, None])
-    sb = side[:, None] * b
-    j = np.argmin(sb, axis=1)
+    # the edge samples of the search snap to the nearest grid point: one gather each of the
+    # inner edge's points (precomputed per grid point); the parabolic refinement below makes
+    # the extreme bearing smooth again
+    g = lines.grid_index(L2, s[:, None] + dist)
+    ex, ey = lines.edge_samples(g, side)
+    dx, dy = ex - x[:, None], ey - y[:, None]
+    fwd = dx * cyaw[:, None] + dy * syaw[:, None]
+    left = dy * cyaw[:, None] - dx * syaw[:, None]
     rows = np.arange(n)
+    if np.all(fwd > 0.0):
+        # every sample ahead: the bearing is monotonic in left / fwd, so the extreme sample
+        # is found without an arctangent per sample
+        j = np.argmin(side[:, None] * (left / fwd), axis=1)
+    else:  # pragma: no cover - a sample beside or behind (a hairpin)
+        j = np.argmin(side[:, None] * np.arctan2(left, fwd), axis=1)
     jc = np.minimum(np.maximum(j, 1), _COARSE - 2)
-    y0, y1, y2 = sb[rows, jc - 1], sb[rows, jc], sb[rows, jc + 1]
+    j3 = jc[:, None] + _NEIGHBOURS
+    r3 = rows[:, None]
+    b3 = np.arctan2(left[r3, j3], fwd[r3, j3])            # bearings of the 3 samples around it
+    sb3 = side[:, None] * b3
+    y0, y1, y2 = sb3[:, 0], sb3[:, 1], sb3[:, 2]
     denom = y0 - 2.0 * y1 + y2
     safe = np.abs(denom) > 1e-15
     delta = np.where(safe, 0.5 * (y0 - y2) / np.where(safe, denom, 1.0), 0.0)
     delta = np.minimum(np.maximum(delta, -1.0), 1.0)
     # where the line of sight is tangent to the edge (edge heading = sight direction):
     # interpolate that zero between the samples around the minimum
-    j3 = jc[:, None] + _NEIGHBOURS
-    r3 = rows[:, None]
-    tang = np.sin(ch[r3, j3] - yaw[:, None] - b[r3, j3])  # sign of (edge heading - sight)
+    g3 = g[r3, j3]
+    tang = np.sin(lines.H[g3] - yaw[:, None] - b3)        # sign of (edge heading - sight)
     first = tang[:, 0] * tang[:, 1] <= 0.0
     fa = np.where(first, tang[:, 0], tang[:, 1])
     fb = np.where(first, tang[:, 1], tang[:, 2])
-    ja = np.where(first, jc - 1, jc)
+    a3 = np.where(first, 0, 1)                            # ja - (jc - 1)
     den = fa - fb
     u = np.where(np.abs(den) > 1e-15, fa / np.where(den == 0, 1.0, den), 0.5)
     u = np.minimum(np.maximum(u, 0.0), 1.0)
 
-    def _lerp(arr):
-        return arr[rows, ja] + u * (arr[rows, ja + 1] - arr[rows, ja])
+    def _lerp(arr3):
+        return arr3[rows, a3] + u * (arr3[rows, a3 + 1] - arr3[rows, a3])
 
-    t_dist = _lerp(dist)
-    t_range = _lerp(rng)
+    dist3 = lines.S[g3] - s[:, None]
+    t_dist = _lerp(dist3)
+    t_range = _lerp(np.hypot(dx[r3, j3], dy[r3, j3]))
     t_s = s + t_dist
-    k_t = ck[rows, jc]
-    t_x, t_y = _lerp(ex), _lerp(ey)
+    k_t = lines.K[g[rows, jc]]
+    t_x, t_y = _lerp(ex[r3, j3]), _lerp(ey[r3, j3])
     # the far point moves continuously between vanishing and tangent point: the extreme
     # bearing of the inner edge is a continuous function of the pose even where the point
     # that has it jumps (a curve ending), and the weight of the tangent point grows with

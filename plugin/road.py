@@ -138,6 +138,8 @@ class RoadLines:
             self.count = np.zeros(0, int)
             self.length = np.zeros(0)
             self.S = self.X = self.Y = self.H = self.K = self.W = np.zeros(0)
+            self.EDGE_X = self.EDGE_Y = np.zeros((3, 0))
+            self._edge_xf = self._edge_yf = np.zeros(0)
             return
         self.count = np.array([len(p["s"]) for p in parts])
         self.offset = np.concatenate([[0], np.cumsum(self.count)[:-1]])
@@ -158,6 +160,12 @@ class RoadLines:
         self.K2[:-1] = self.K[1:]
         self._n2 = self.count - 2
         self._inv_ds = 1.0 / self.spacing_m
+        # lane edge points of every grid point, stacked (right edge, centre, left edge): row
+        # side + 1 of EDGE_X/EDGE_Y holds the points on that side (one gather for searches)
+        ox, oy = -0.5 * self.W * np.sin(self.H), 0.5 * self.W * np.cos(self.H)
+        self.EDGE_X = np.stack([self.X - ox, self.X, self.X + ox])
+        self.EDGE_Y = np.stack([self.Y - oy, self.Y, self.Y + oy])
+        self._edge_xf, self._edge_yf = self.EDGE_X.ravel(), self.EDGE_Y.ravel()
         # keep the search trees of lines that were already there (a line never changes)
         old = getattr(self, "_trees", [])
         self._trees = (old + [None] * len(parts))[:len(parts)]
@@ -210,6 +218,20 @@ class RoadLines:
         k = np.where(f < 0.5, self.K[g], self.K2[g]) * (extra == 0.0)
         w = self.W[g] + f * self.DW[g]
         return x, y, h, k, w
+
+    def grid_index(self, line, s) -> np.ndarray:
+        """Flat grid indices (into ``S``, ``X``, ... and the columns of ``EDGE_X``/``EDGE_Y``) of
+        the grid points nearest to arc lengths s; beyond the ends, the end points."""
+        line = np.asarray(line, dtype=int)
+        n1 = self.count[line] - 1
+        i = np.minimum(np.maximum(np.rint(np.asarray(s) * (1.0 / self.spacing_m)).astype(int), 0), n1)
+        return self.offset[line] + i
+
+    def edge_samples(self, g, side) -> tuple:
+        """Lane edge points (x, y) at flat grid indices ``g`` (shape (N, C)) on ``side``
+        (shape (N,): +1 left edge, -1 right edge, 0 the centre line)."""
+        k = g + ((np.asarray(side) + 1.0).astype(int) * len(self.X))[:, None]
+        return self._edge_xf.take(k), self._edge_yf.take(k)
 
     def grid_samples(self, line, s, s_from):
         """Grid points nearest to arc lengths s (no interpolation), for dense searches.

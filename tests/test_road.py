@@ -81,3 +81,23 @@ def test_bad_polylines_are_refused(points, msg):
 def test_bad_width_is_refused():
     with pytest.raises(RoadError, match="lane width must be positive"):
         ReferenceLine([[0, 0], [10, 0]], lane_width_m=-1.0)
+
+
+def test_edge_samples_match_the_edge_formula():
+    """The precomputed lane edges (one gather) equal centre -+ half the width along the normal."""
+    from nlk.plugin.road import RoadLines, arc_polyline
+    lines = RoadLines(1.0)
+    a = lines.add(arc_polyline(300.0, 400.0, 2.0), 3.5)
+    b = lines.add(np.column_stack([np.linspace(0, 500, 51), np.linspace(0, 100, 51)]), np.linspace(3.0, 4.0, 51))
+    rng = np.random.default_rng(4)
+    line = np.array([a, b, a, b])
+    s = rng.uniform(0, 390, (4, 7))
+    g = lines.grid_index(line[:, None], s)
+    for side in (-1.0, 0.0, 1.0):
+        ex, ey = lines.edge_samples(g, np.full(4, side))
+        h, w = lines.H[g], lines.W[g]
+        np.testing.assert_allclose(ex, lines.X[g] - side * 0.5 * w * np.sin(h), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ey, lines.Y[g] + side * 0.5 * w * np.cos(h), rtol=0, atol=1e-12)
+    # mixed sides per row
+    ex, ey = lines.edge_samples(g, np.array([1.0, -1.0, 0.0, 1.0]))
+    np.testing.assert_allclose(ex[1], lines.X[g[1]] + 0.5 * lines.W[g[1]] * np.sin(lines.H[g[1]]), atol=1e-12)
