@@ -27,10 +27,13 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from . import reversals
 from .metrics import curve_metrics, sdlp
 from .roadlog import build_geometry, closest_approach, curve_phases, straight_rows
 
 QUANTILES = (0, 0.5, 2.5, 10, 25, 50, 75, 90, 97.5, 99.5, 100)
+#: Most points drawn per curve in the figures.
+FIGURE_POINTS = 20_000
 
 
 def jmp_stats(x) -> dict:
@@ -75,12 +78,26 @@ def grubbs(x, alpha: float = 0.05, max_outliers: int = 10) -> list[int]:
 
 
 def reversal_rate(steering_deg, rate_hz, gap_deg=3.0, cutoff_hz=0.6) -> float:
-    """SAE J2944 reversal rate (1/min), from nlk.calibration.reversals (owned elsewhere)."""
-    try:
-        from .reversals import reversal_rate as rr
-    except ImportError:  # pragma: no cover - TODO unify once reversals.py exists everywhere
-        return math.nan
-    return float(rr(steering_deg, rate_hz, gap_deg, cutoff_hz))
+    """SAE J2944 reversal rate (1/min) of one continuous signal (:mod:`nlk.calibration.reversals`)."""
+    return float(reversals.reversal_rate(steering_deg, rate_hz, gap_deg, cutoff_hz))
+
+
+def segments_reversal_rate(geo, steering_deg, gap_deg=3.0, cutoff_hz=0.6) -> float:
+    """Reversal rate (1/min) over a log's segments: each continuous stretch with a lateral
+    offset is filtered on its own (no filter across lane changes or gaps), counts and
+    minutes are summed; memory is one segment's worth of temporaries."""
+    count, minutes = 0, 0.0
+    for seg in geo.segments:
+        d = geo.d[seg.start:seg.stop]
+        ok = np.isfinite(d)
+        if not ok.any():
+            continue
+        # the finite stretch of the segment (a segment's rows are contiguous in time)
+        i0, i1 = int(np.argmax(ok)), len(ok) - int(np.argmax(ok[::-1]))
+        x = steering_deg[seg.start + i0:seg.start + i1]
+        count += reversals.reversal_count(x, geo.rate_hz, gap_deg, cutoff_hz)
+        minutes += x.size / geo.rate_hz / 60.0
+    return count / minutes if minutes > 0 else math.nan
 
 
 def tlc(d, rate_hz, width, body_width_m=1.8, cap_s=20.0) -> np.ndarray:
@@ -121,7 +138,7 @@ def analyze_log(path) -> dict:
     srows = straight_rows(geo)
     summary = {"log": geo.name, "rows": len(geo.s), "curves": len(geo.curves), "lane_changes": len(geo.lane_change_rows),
                "sdlp_straights_m": sdlp(geo.d[srows]) if srows.size > 2 else math.nan,
-               "reversal_rate_per_min": reversal_rate(sw[np.isfinite(geo.d)], geo.rate_hz)}
+               "reversal_rate_per_min": segments_reversal_rate(geo, sw)}
     return {"geometry": geo, "curves": rows, "summary": summary}
 
 
@@ -134,7 +151,9 @@ def figures(res: dict, out: Path) -> list[Path]:
     geo = res["geometry"]
     stem = geo.name.split(".")[0]
     files = []
-    step = max(int(geo.rate_hz / 10), 1)
+    # at most FIGURE_POINTS per curve drawn (a 10 h log has 3.6 M samples; a figure shows
+    # a few thousand pixels across) and fixed legend places (matplotlib's "best" scans all)
+    step = max(int(geo.rate_hz / 10), 1, int(np.ceil(len(geo.s) / FIGURE_POINTS)))
     sl = slice(None, None, step)
     fig, ax = plt.subplots(figsize=(8, 6))
     ax.plot(geo.cols["x_ref_m"][sl], geo.cols["y_ref_m"][sl], lw=0.8, label="reference (lane centre)")
@@ -142,7 +161,7 @@ def figures(res: dict, out: Path) -> list[Path]:
     for c in geo.curves:
         ax.plot(*c["apex_xy"], "k.", ms=4)
     ax.set_aspect("equal")
-    ax.legend()
+    ax.legend(loc="upper right")
     ax.set_title(f"{geo.name}: path")
     p = out / f"{stem}_path.png"
     fig.savefig(p, dpi=90)
@@ -155,7 +174,7 @@ def figures(res: dict, out: Path) -> list[Path]:
     axes[1].plot(s, np.rad2deg(geo.near[sl]), lw=0.6, label="near")
     axes[1].plot(s, np.rad2deg(geo.far[sl]), lw=0.6, label="far")
     axes[1].set_ylabel("angle (deg)")
-    axes[1].legend()
+    axes[1].legend(loc="upper right")
     axes[2].plot(s, geo.cols["steering_wheel_deg"][sl], lw=0.6)
     axes[2].set_ylabel("steering wheel (deg)")
     axes[2].set_xlabel("s (m)")

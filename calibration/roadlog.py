@@ -80,7 +80,8 @@ def load_columns(path, columns=GEOMETRY_COLUMNS, optional=OPTIONAL_GEOMETRY_COLU
             for df in pd.read_csv(p, usecols=use, dtype={c: "float64" for c in use}, compression=comp,
                                   engine="c", chunksize=250_000):
                 for c in use:
-                    parts[c].append(df[c].to_numpy())
+                    # a copy: a view would keep the chunk's whole 2-D block alive until the end
+                    parts[c].append(df[c].to_numpy(copy=True))
                 del df
             cols = {}
             for c in use:
@@ -268,11 +269,13 @@ def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s:
         if len(keep) < 3:
             continue
         w = width_all[a:b][keep] if width_all is not None else default_w
-        lid = lines.add(np.column_stack([xr[keep], yr[keep]]), w, name=f"{name} segment {len(segments)}")
+        lid = lines.add(np.column_stack([xr[keep], yr[keep]]), w, name=f"{name} segment {len(segments)}",
+                        build=False)
         lane = int(cols["lane_index"][a]) if "lane_index" in cols else 0
         seg = Segment(len(segments), a, b, lid, lane)
         segments.append(seg)
         seg_id[a:b] = seg.index
+    lines.build()       # once for all segments (a 10-hour log has ~90)
     for seg in segments:
         a, b = seg.start, seg.stop
         for c0 in range(a, b, chunk):

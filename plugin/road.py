@@ -61,7 +61,7 @@ class RoadLines:
 
     # ----------------------------------------------------------------- construction
     def add(self, points, lane_width_m=4.0, name: str = "", left_clearance_m: float = 0.0,
-            right_clearance_m: float = 0.0) -> int:
+            right_clearance_m: float = 0.0, build: bool = True) -> int:
         """Add a lane centre polyline; returns its line id.
 
         Parameters
@@ -76,6 +76,9 @@ class RoadLines:
             Drivable width beyond the lane's left and right edge (m): the width of an
             adjacent lane in the same direction, 0 for a road edge or an opposing lane.
             Preferred paths may cut across a lane line only into such room.
+        build : bool
+            Rebuild the lookup arrays now (default). Adding many lines, pass False and call
+            :meth:`build` once after the last: each build concatenates every line.
         """
         where = name or f"line {len(self._parts)}"
         pts = _clean_polyline(points, where)
@@ -95,8 +98,13 @@ class RoadLines:
         part["lc"] = float(left_clearance_m)
         part["rc"] = float(right_clearance_m)
         self._parts.append(part)
-        self._build()
+        if build:
+            self._build()
         return len(self._parts) - 1
+
+    def build(self) -> None:
+        """Rebuild the lookup arrays after lines were added with ``build=False``."""
+        self._build()
 
     def _grid(self, pts: np.ndarray, width: np.ndarray) -> dict:
         ds = self.spacing_m
@@ -145,7 +153,11 @@ class RoadLines:
         self.offset = np.concatenate([[0], np.cumsum(self.count)[:-1]])
         self.length = np.array([p["length"] for p in parts])
         for key, attr in (("s", "S"), ("x", "X"), ("y", "Y"), ("h", "H"), ("k", "K"), ("w", "W")):
-            setattr(self, attr, np.concatenate([p[key] for p in parts]))
+            whole = np.concatenate([p[key] for p in parts])
+            setattr(self, attr, whole)
+            # each line's grid becomes a view into the whole (one copy of the data, not two)
+            for p, off, cnt in zip(parts, self.offset, self.count):
+                p[key] = whole[off:off + cnt]
         # per-segment differences (0 after each line's last point), for cheap lookups
         def fwd(a):
             d = np.zeros_like(a)
