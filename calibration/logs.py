@@ -226,7 +226,7 @@ def _check_meta(meta: object, where: str) -> dict:
             f"{where}: key 'source' is {meta['source']!r}, expected 'recorded' or 'synthetic'")
     for k in ("driver", "notes"):
         if k in meta and not isinstance(meta[k], str):
-            raise LogFormatError(f"{where}: key '{k}' must be a string, got {meta[k]!r}")
+            raise LogFormatError(f"{where}: key {k!r} must be a string, got {meta[k]!r}")
     return meta
 
 

@@ -57,11 +57,11 @@ def from_mapping(cls: type, data: Mapping[str, Any], where: str) -> Any:
         if key not in names:
             close = sorted(names, key=lambda n: _distance(n, str(key)))[:1]
             hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise ProfileError(f"{where}: unknown key '{key}'{hint}")
+            raise ProfileError(f"{where}: unknown key {key!r}{hint}")
     for key, value in data.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ProfileError(
-                f"{where}: key '{key}' must be a number, got {type(value).__name__} {value!r}"
+                f"{where}: key {key!r} must be a number, got {type(value).__name__} {value!r}"
             )
     try:
         return cls(**{k: float(v) for k, v in data.items()})

@@ -100,13 +100,13 @@ def profile_from_dict(data: Any, where: str) -> Profile:
         raise ProfileError(f"{where}: a profile must be a JSON object, got {type(data).__name__}")
     for key in data:
         if key not in _TOP_KEYS:
-            raise ProfileError(f"{where}: unknown key '{key}' (allowed: {', '.join(sorted(_TOP_KEYS))})")
+            raise ProfileError(f"{where}: unknown key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})")
     fmt = data.get("format", FORMAT)
     if fmt != FORMAT:
         raise ProfileError(f"{where}: key 'format' is {fmt!r}, expected {FORMAT!r}")
     for key in ("name", "label", "description"):
         if key in data and not isinstance(data[key], str):
-            raise ProfileError(f"{where}: key '{key}' must be a string, got {type(data[key]).__name__}")
+            raise ProfileError(f"{where}: key {key!r} must be a string, got {type(data[key]).__name__}")
     label = data.get("label", "custom")
     if label not in LABELS:
         raise ProfileError(f"{where}: key 'label' is {label!r}, expected one of {', '.join(LABELS)}")

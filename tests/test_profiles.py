@@ -75,3 +75,15 @@ def test_parameters_are_frozen():
     p = load_profile("balanced")
     with pytest.raises(Exception):
         p.driver.near_gain_p = 1.0
+
+
+@pytest.mark.parametrize("key", ["\n", "a\nb", "tab\there", "quote'd"])
+def test_unknown_key_with_control_characters_stays_one_line(tmp_path, key):
+    """A key with a newline (found by the fuzz test) is shown escaped: the error is one line."""
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps({"driver": {key: 1.0}}))
+    with pytest.raises(ProfileError) as e:
+        load_profile(p)
+    msg = str(e.value)
+    assert "\n" not in msg and "\t" not in msg and msg.startswith(str(p)) and "unknown key" in msg
+    assert repr(key) in msg

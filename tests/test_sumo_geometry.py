@@ -163,13 +163,17 @@ def _urban(tmp):
     return tmp / "u.sumocfg"
 
 
-def _urban_run(tmp, duration_s):
+def _urban_run(tmp, duration_s, share=0.5):
     from nlk.plugin.sumo import NLKController
-    libsumo.start(["sumo", "-c", str(_urban(tmp)), "--no-step-log", "--collision.action", "warn",
-                   "--error-log", str(tmp / "err.log")])
+    cfg = tmp / "u.sumocfg"
+    if not cfg.exists():
+        _urban(tmp)
+    err = tmp / f"err{share}.log"
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn", "--step-length", "0.1",
+                   "--error-log", str(err)])
     lid = None
     try:
-        c = NLKController(libsumo, ego_share=0.5, profiles=("balanced", "cautious", "aggressive"),
+        c = NLKController(libsumo, ego_share=share, profiles=("balanced", "cautious", "aggressive"),
                           use_params=False, seed=1)
         lid = libsumo.addStepListener(c)
         worst = 0.0
@@ -182,14 +186,24 @@ def _urban_run(tmp, duration_s):
         if lid is not None:
             libsumo.removeStepListener(lid)
         libsumo.close()
-    return c, worst
+    text = err.read_text()
+    return c, worst, text.count("emergency braking"), text.count("collision")
 
 
 _ALLOWED = ("stopped", "junction turn", "no room to change lanes", "left its lane", "arrived",
             "teleported by SUMO", "on lane")
 
 
-def _check_urban(c, worst):
+def _check_urban(tmp, duration_s):
+    base = _urban_run(tmp, duration_s, share=0.0)
+    c, worst, emergency, collisions = _urban_run(tmp, duration_s)
+    # what SUMO's own vehicles and junction model make of the egos: no more collisions and
+    # emergency brakings than SUMO alone has (+1 for chance)
+    assert collisions <= base[3] and emergency <= base[2] + 1, (emergency, collisions, base[2:])
+    _check_events(c, worst)
+
+
+def _check_events(c, worst):
     kinds = {e.kind for e in c.events}
     assert {"attach", "handback", "retake", "arrived"} <= kinds
     bad = [e for e in c.events if e.kind == "handback" and not e.reason.startswith(_ALLOWED)]
@@ -200,11 +214,13 @@ def _check_urban(c, worst):
 
 def test_random_urban_network_short(tmp_path):
     """netgenerate's random urban network with traffic lights, random trips, half the vehicles
-    NLK-steered, 150 s: no crash, only the designed hand-backs (red lights, tight turns), no
-    ego written off its lane."""
-    _check_urban(*_urban_run(tmp_path, 150.0))
+    NLK-steered, 150 s at 0.1 s steps: no crash, only the designed hand-backs (red lights, tight
+    turns), no ego written off its lane, and no more collisions or emergency brakings than the
+    same demand without NLK (before the egos' bodies were kept inside junction lanes with foes,
+    25 emergency brakings against 1 in 10 minutes)."""
+    _check_urban(tmp_path, 150.0)
 
 
 @pytest.mark.long
 def test_random_urban_network_ten_minutes(tmp_path):
-    _check_urban(*_urban_run(tmp_path, 700.0))
+    _check_urban(tmp_path, 700.0)

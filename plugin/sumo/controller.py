@@ -904,6 +904,15 @@ class NLKController(_Base):
                    f"left its lane ({d_f[k]:+.1f} m from the centre of a {width[k]:.1f} m lane)" for k in bad]
             self._handback(list(idx[bad]), why, t)
             return
+        # on junction lanes with foes the body is kept inside the lane (SUMO's conflict model)
+        on_junction = [k for k, i in enumerate(idx.tolist()) if self._slane[i][:1] == ":"]
+        if on_junction:
+            net, vps = self.net, self.fleet.vehicle_params
+            for k in on_junction:
+                i = int(idx[k])
+                lim = net.conflict_offset_limit_m(self._slane[i], vps[i].width_m)
+                if abs(d_f[k]) > lim:
+                    d_f[k] = math.copysign(lim, d_f[k])
         ids = self.ids
         if self.lateral_tolerance_m > 0:
             # each write is a socket round trip through TraCI: skip changes below the tolerance

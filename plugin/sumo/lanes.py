@@ -32,6 +32,8 @@ SHARP_WARNINGS = 3
 #: (the near/far-point driver previews 20 m and more, beyond such a turn); the ego is handed
 #: back there and taken back on the lane after the junction.
 MIN_TURN_RADIUS_M = 40.0
+#: Room (m) kept between the body and the edges of a junction lane that has foes.
+JUNCTION_MARGIN_M = 0.2
 #: Straight run-out (m) added after a lane sequence that ends, for the driver's preview.
 RUN_OUT_M = 300.0
 
@@ -86,6 +88,7 @@ class LaneNetwork:
         self.by_line: dict[int, Chain] = {}
         self._behind: dict = {}
         self._neighbours: dict = {}
+        self._conflict_lim: dict = {}
         self._warned_corners: set = set()
         self.sharp_corners = 0          # places reported by _warn_sharp
         self._turn_radius: dict = {}
@@ -185,6 +188,27 @@ class LaneNetwork:
                     "junction shapes, e.g. netconvert --junctions.corner-detail)%s",
                     lanes[j].id, np.degrees(abs(th)), raw[k, 0], raw[k, 1], self.corner_deviation_m, acc, vmax,
                     "; further places are logged at debug level" if self.sharp_corners == SHARP_WARNINGS else "")
+
+    def conflict_offset_limit_m(self, lane_id: str, body_width_m: float) -> float:
+        """Largest lateral offset (m) written to SUMO on ``lane_id``: on a junction lane that
+        crosses or merges with others (it has internal foes) the body stays inside the lane
+        with ``JUNCTION_MARGIN_M`` to spare, because SUMO's junction model treats a body
+        reaching out of such a lane as a conflict with its foes (emergency braking); inf on
+        every other lane."""
+        key = (lane_id, float(body_width_m))
+        lim = self._conflict_lim.get(key)
+        if lim is None:
+            lim = np.inf
+            ln = self.lane(lane_id)
+            if ln.internal:
+                try:
+                    foes = self.api.lane.getInternalFoes(lane_id)
+                except Exception:  # pragma: no cover
+                    foes = ()
+                if foes:
+                    lim = max(0.5 * (ln.width - body_width_m) - JUNCTION_MARGIN_M, 0.1)
+            self._conflict_lim[key] = lim
+        return lim
 
     def connection_radius_m(self, from_lane: str, via_lane: str) -> float:
         """Mean radius (m) of the junction connection from ``from_lane`` through internal lane
