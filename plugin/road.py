@@ -500,11 +500,18 @@ def round_corners(points, max_deviation_m: float = 1.0, merge_m: float = 4.0, st
     n = len(pts)
     if n < 3:
         return pts.copy(), np.arange(n), []
+    # merging is sequential by nature (distance to the last kept vertex): plain floats
+    xs, ys = pts[:, 0].tolist(), pts[:, 1].tolist()
+    m2 = float(merge_m) ** 2
     keep = [0]
+    kx, ky = xs[0], ys[0]
     for k in range(1, n - 1):
-        if np.hypot(*(pts[k] - pts[keep[-1]])) >= merge_m:
+        dx, dy = xs[k] - kx, ys[k] - ky
+        if dx * dx + dy * dy >= m2:
             keep.append(k)
-    if np.hypot(*(pts[n - 1] - pts[keep[-1]])) < merge_m and len(keep) > 1:
+            kx, ky = xs[k], ys[k]
+    dx, dy = xs[n - 1] - kx, ys[n - 1] - ky
+    if dx * dx + dy * dy < m2 and len(keep) > 1:
         keep.pop()
     keep.append(n - 1)
     idx = np.array(keep)
@@ -514,35 +521,32 @@ def round_corners(points, max_deviation_m: float = 1.0, merge_m: float = 4.0, st
     seg = np.diff(p, axis=0)
     L = np.hypot(seg[:, 0], seg[:, 1])
     h = np.arctan2(seg[:, 1], seg[:, 0])
-    turn = np.angle(np.exp(1j * (h[1:] - h[:-1])))          # turning angle at vertices 1..m-2
-    out, src, corners = [p[0]], [idx[0]], []
-    for k in range(1, len(p) - 1):
-        th = float(turn[k - 1])
-        a = abs(th)
-        if a < 1e-6:
-            out.append(p[k])
-            src.append(idx[k])
-            continue
-        t_half = np.tan(a / 2.0)
-        r_dev = max_deviation_m / (1.0 / np.cos(a / 2.0) - 1.0)
-        r_fit = 0.5 * min(L[k - 1], L[k]) / t_half
-        r = min(r_dev, r_fit)
-        if a > np.radians(1.0):
-            corners.append((int(idx[k]), th, float(r)))
-        T = r * t_half                                       # tangent length
-        u0 = seg[k - 1] / L[k - 1]
-        a0 = p[k] - u0 * T                                   # arc start (on the incoming segment)
-        nrm = np.array([-u0[1], u0[0]]) * np.sign(th)        # towards the arc centre
-        c = a0 + nrm * r
-        phi0 = np.arctan2(a0[1] - c[1], a0[0] - c[0])
-        m = max(int(np.ceil(r * a / step_m)), 1)
-        ang = phi0 + np.sign(th) * a * np.arange(m + 1) / m
-        arc = c + r * np.column_stack([np.cos(ang), np.sin(ang)])
-        out.extend(arc)
-        src.extend([idx[k]] * len(arc))
-    out.append(p[-1])
-    src.append(idx[-1])
-    return np.array(out), np.array(src), corners
+    th = np.angle(np.exp(1j * (h[1:] - h[:-1])))            # turning angle at vertices 1..m-2
+    a = np.abs(th)
+    flat = a < 1e-6
+    a_s = np.where(flat, 1.0, a)                             # safe values where nothing is rounded
+    t_half = np.tan(a_s / 2.0)
+    r_dev = max_deviation_m / (1.0 / np.cos(a_s / 2.0) - 1.0)
+    r_fit = 0.5 * np.minimum(L[:-1], L[1:]) / t_half
+    r = np.minimum(r_dev, r_fit)
+    u0 = seg[:-1] / L[:-1, None]
+    a0 = p[1:-1] - u0 * (r * t_half)[:, None]                # arc starts (on the incoming segments)
+    sg = np.sign(th)
+    c = a0 + np.column_stack([-u0[:, 1], u0[:, 0]]) * (sg * r)[:, None]   # arc centres
+    phi0 = np.arctan2(a0[:, 1] - c[:, 1], a0[:, 0] - c[:, 0])
+    m = np.maximum(np.ceil(r * a_s / step_m).astype(int), 1)
+    npts = np.where(flat, 1, m + 1)
+    rep = np.repeat(np.arange(len(npts)), npts)
+    j = np.arange(len(rep)) - np.repeat(np.cumsum(npts) - npts, npts)
+    ang = phi0[rep] + sg[rep] * a_s[rep] * j / m[rep]
+    arc = c[rep] + r[rep, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    fl = flat[rep]
+    arc[fl] = p[1:-1][rep[fl]]
+    out = np.vstack([p[:1], arc, p[-1:]])
+    src = np.concatenate([idx[:1], idx[1:-1][rep], idx[-1:]])
+    big = np.flatnonzero(a > np.radians(1.0))
+    corners = [(int(idx[k + 1]), float(th[k]), float(r[k])) for k in big]
+    return out, src, corners
 
 
 def arc_polyline(radius_m: float, length_m: float, step_m: float = 1.0, left: bool = True,

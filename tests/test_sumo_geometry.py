@@ -56,6 +56,75 @@ def test_round_corners_merges_close_vertices_of_a_split_kink():
     assert len(corners) == 1 and abs(np.degrees(corners[0][1]) - np.degrees(np.arctan2(160.0, 600.0))) < 0.5
 
 
+def _round_corners_loop(points, max_deviation_m: float = 1.0, merge_m: float = 4.0, step_m: float = 1.0):
+    """Reference: the first, vertex-by-vertex implementation of round_corners."""
+    pts = np.asarray(points, float)
+    n = len(pts)
+    if n < 3:
+        return pts.copy(), np.arange(n), []
+    keep = [0]
+    for k in range(1, n - 1):
+        if np.hypot(*(pts[k] - pts[keep[-1]])) >= merge_m:
+            keep.append(k)
+    if np.hypot(*(pts[n - 1] - pts[keep[-1]])) < merge_m and len(keep) > 1:
+        keep.pop()
+    keep.append(n - 1)
+    idx = np.array(keep)
+    p = pts[idx]
+    if len(p) < 3:
+        return p, idx, []
+    seg = np.diff(p, axis=0)
+    L = np.hypot(seg[:, 0], seg[:, 1])
+    h = np.arctan2(seg[:, 1], seg[:, 0])
+    turn = np.angle(np.exp(1j * (h[1:] - h[:-1])))          # turning angle at vertices 1..m-2
+    out, src, corners = [p[0]], [idx[0]], []
+    for k in range(1, len(p) - 1):
+        th = float(turn[k - 1])
+        a = abs(th)
+        if a < 1e-6:
+            out.append(p[k])
+            src.append(idx[k])
+            continue
+        t_half = np.tan(a / 2.0)
+        r_dev = max_deviation_m / (1.0 / np.cos(a / 2.0) - 1.0)
+        r_fit = 0.5 * min(L[k - 1], L[k]) / t_half
+        r = min(r_dev, r_fit)
+        if a > np.radians(1.0):
+            corners.append((int(idx[k]), th, float(r)))
+        T = r * t_half                                       # tangent length
+        u0 = seg[k - 1] / L[k - 1]
+        a0 = p[k] - u0 * T                                   # arc start (on the incoming segment)
+        nrm = np.array([-u0[1], u0[0]]) * np.sign(th)        # towards the arc centre
+        c = a0 + nrm * r
+        phi0 = np.arctan2(a0[1] - c[1], a0[0] - c[0])
+        m = max(int(np.ceil(r * a / step_m)), 1)
+        ang = phi0 + np.sign(th) * a * np.arange(m + 1) / m
+        arc = c + r * np.column_stack([np.cos(ang), np.sin(ang)])
+        out.extend(arc)
+        src.extend([idx[k]] * len(arc))
+    out.append(p[-1])
+    src.append(idx[-1])
+    return np.array(out), np.array(src), corners
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_round_corners_matches_the_vertex_loop_reference(seed):
+    """The vectorised round_corners equals the vertex-by-vertex reference on random polylines
+    (kinks, near-straight runs, vertices closer than the merge distance)."""
+    rng = np.random.default_rng(seed)
+    cases = [np.cumsum(rng.normal(size=(400, 2)) * [6.0, 1.5] + [4.0, 0.0], axis=0),
+             np.cumsum(rng.uniform(0.2, 3.0, size=(200, 2)) * [1.0, rng.choice([-1, 1])], axis=0),
+             np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [30.0, 0.0]])]
+    for p in cases:
+        q, src, corners = round_corners(p, max_deviation_m=0.7)
+        q0, src0, corners0 = _round_corners_loop(p, max_deviation_m=0.7)
+        assert q.shape == q0.shape
+        assert_allclose(q, q0, rtol=0, atol=1e-9)
+        assert np.array_equal(src, src0)
+        assert [c[0] for c in corners] == [c[0] for c in corners0]
+        assert_allclose([c[1:] for c in corners], [c[1:] for c in corners0], rtol=1e-12, atol=1e-12)
+
+
 libsumo = pytest.importorskip("libsumo")
 
 
