@@ -77,11 +77,6 @@ def grubbs(x, alpha: float = 0.05, max_outliers: int = 10) -> list[int]:
     return out
 
 
-def reversal_rate(steering_deg, rate_hz, gap_deg=3.0, cutoff_hz=0.6) -> float:
-    """SAE J2944 reversal rate (1/min) of one continuous signal (:mod:`nlk.calibration.reversals`)."""
-    return float(reversals.reversal_rate(steering_deg, rate_hz, gap_deg, cutoff_hz))
-
-
 def segments_reversal_rate(geo, steering_deg, gap_deg=3.0, cutoff_hz=0.6) -> float:
     """Reversal rate (1/min) over a log's segments: each continuous stretch with a lateral
     offset is filtered on its own (no filter across lane changes or gaps), counts and
@@ -132,7 +127,7 @@ def analyze_log(path) -> dict:
         row.update({f"steer_{k}": v for k, v in st.items()})
         row.update({"grubbs_outliers": len(out_idx), "mean_inside_offset_m": m["mean_inside_offset_m"],
                     "swing_out_m": m["swing_out_m"], "apex_approach_m": appr,
-                    "reversal_rate_per_min": reversal_rate(sw[r], geo.rate_hz),
+                    "reversal_rate_per_min": reversals.reversal_rate(sw[r], geo.rate_hz),
                     "tlc_median_s": float(np.median(tlc(geo.d[r], geo.rate_hz, w[r])))})
         rows.append(row)
     srows = straight_rows(geo)

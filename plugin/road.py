@@ -146,8 +146,7 @@ class RoadLines:
             self.count = np.zeros(0, int)
             self.length = np.zeros(0)
             self.S = self.X = self.Y = self.H = self.K = self.W = np.zeros(0)
-            self.EDGE_X = self.EDGE_Y = np.zeros((3, 0))
-            self._edge_xf = self._edge_yf = np.zeros(0)
+            self._edge_x = self._edge_y = np.zeros(0)
             return
         self.count = np.array([len(p["s"]) for p in parts])
         self.offset = np.concatenate([[0], np.cumsum(self.count)[:-1]])
@@ -173,11 +172,10 @@ class RoadLines:
         self._n2 = self.count - 2
         self._inv_ds = 1.0 / self.spacing_m
         # lane edge points of every grid point, stacked (right edge, centre, left edge): row
-        # side + 1 of EDGE_X/EDGE_Y holds the points on that side (one gather for searches)
+        # block side + 1 of _edge_x/_edge_y holds the points on that side (one gather per search)
         ox, oy = -0.5 * self.W * np.sin(self.H), 0.5 * self.W * np.cos(self.H)
-        self.EDGE_X = np.stack([self.X - ox, self.X, self.X + ox])
-        self.EDGE_Y = np.stack([self.Y - oy, self.Y, self.Y + oy])
-        self._edge_xf, self._edge_yf = self.EDGE_X.ravel(), self.EDGE_Y.ravel()
+        self._edge_x = np.concatenate([self.X - ox, self.X, self.X + ox])
+        self._edge_y = np.concatenate([self.Y - oy, self.Y, self.Y + oy])
         # keep the search trees of lines that were already there (a line never changes)
         old = getattr(self, "_trees", [])
         self._trees = (old + [None] * len(parts))[:len(parts)]
@@ -232,7 +230,7 @@ class RoadLines:
         return x, y, h, k, w
 
     def grid_index(self, line, s) -> np.ndarray:
-        """Flat grid indices (into ``S``, ``X``, ... and the columns of ``EDGE_X``/``EDGE_Y``) of
+        """Flat grid indices (into ``S``, ``X``, ``H``, ...) of
         the grid points nearest to arc lengths s; beyond the ends, the end points."""
         line = np.asarray(line, dtype=int)
         n1 = self.count[line] - 1
@@ -243,20 +241,7 @@ class RoadLines:
         """Lane edge points (x, y) at flat grid indices ``g`` (shape (N, C)) on ``side``
         (shape (N,): +1 left edge, -1 right edge, 0 the centre line)."""
         k = g + ((np.asarray(side) + 1.0).astype(int) * len(self.X))[:, None]
-        return self._edge_xf.take(k), self._edge_yf.take(k)
-
-    def grid_samples(self, line, s, s_from):
-        """Grid points nearest to arc lengths s (no interpolation), for dense searches.
-
-        Returns x, y, heading, width, curvature at the snapped points and their distance
-        from ``s_from`` (m); points beyond the line's ends stay at the end points.
-        """
-        line = np.asarray(line, dtype=int)
-        n1 = self.count[line] - 1
-        i = np.minimum(np.maximum(np.rint(np.asarray(s) * (1.0 / self.spacing_m)).astype(int), 0), n1)
-        g = self.offset[line] + i
-        dist = self.S[g] - np.asarray(s_from)[..., None]
-        return self.X[g], self.Y[g], self.H[g], self.W[g], self.K[g], dist
+        return self._edge_x.take(k), self._edge_y.take(k)
 
     def heading_at(self, line, s) -> np.ndarray:
         """Heading of the line at arc length s (rad, mathematical convention, unwrapped)."""

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import shutil
 import subprocess
 import threading
 from collections import Counter
@@ -25,6 +23,7 @@ import pytest
 
 libsumo = pytest.importorskip("libsumo")
 
+from sumo_nets import plain_network, ramp_network
 from nlk.calibration.logs import read_log  # noqa: E402
 from nlk.networks import test_highway_files  # noqa: E402
 from nlk.plugin.sumo import LogRecorder, NLKController  # noqa: E402
@@ -221,11 +220,11 @@ def test_ego_removed_by_a_second_traci_client(caplog):
     """Two TraCI clients: the second removes an ego between two steps of the first (which runs NLK)."""
     import traci
 
-    from nlk.plugin.sumo.scenario import _sumo_binary
+    from nlk.plugin.sumo.scenario import sumo_binary
 
     port = _free_port()
     cfg = str(test_highway_files()["config"])
-    proc = subprocess.Popen([_sumo_binary(False), "-c", cfg, "--no-step-log", "--num-clients", "2",
+    proc = subprocess.Popen([sumo_binary(), "-c", cfg, "--no-step-log", "--num-clients", "2",
                              "--remote-port", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     watchdog = threading.Timer(120.0, proc.kill)      # never hang the suite
     watchdog.start()
@@ -406,22 +405,11 @@ def test_lane_closed_ahead(caplog):
     assert "lane_change" in _kinds(ctrl, "a") or _kinds(ctrl, "a").count("handback") == 1
 
 
-def _ramp(tmp: Path) -> Path:
-    import sumo
-    exe = os.path.join(sumo.SUMO_HOME, "bin", "netconvert")
-    for f in (DATA / "ramp").iterdir():
-        if f.suffix in (".xml", ".sumocfg"):
-            shutil.copy(f, tmp / f.name)
-    subprocess.run([exe, "-n", "ramp.nod.xml", "-e", "ramp.edg.xml", "-x", "ramp.con.xml", "-o", "ramp.net.xml"],
-                   cwd=tmp, check=True, capture_output=True)
-    return tmp / "ramp.sumocfg"
-
-
 @pytest.mark.parametrize("how", ["changeTarget", "setRoute"])
 def test_route_changed_mid_run(tmp_path, caplog, how):
     """ego_through is re-routed to the off-ramp while on the acceleration section: it leaves by
     the off-ramp, its lane changes steered by NLK (or handed back once), and arrives."""
-    cfg = _ramp(tmp_path)
+    cfg = ramp_network(tmp_path)
     sim = _Sim(cfg, seed=2)
     edges, collisions = set(), 0
     try:
@@ -492,26 +480,15 @@ def test_step_length_one_second_runs_and_agrees_with_fine_steps(tmp_path):
 
 def _straight_net(tmp: Path, width: float, name: str) -> Path:
     """A straight 3 km two-lane road (netconvert) with an NLK ego and light traffic, as a .sumocfg."""
-    import sumo
-    exe = os.path.join(sumo.SUMO_HOME, "bin", "netconvert")
-    (tmp / f"{name}.nod.xml").write_text('<nodes><node id="a" x="0" y="0"/><node id="b" x="1500" y="0"/>'
-                                         '<node id="c" x="3000" y="0"/></nodes>')
-    (tmp / f"{name}.edg.xml").write_text(
-        f'<edges><edge id="e1" from="a" to="b" numLanes="2" speed="33.5" width="{width}"/>'
-        f'<edge id="e2" from="b" to="c" numLanes="2" speed="33.5" width="{width}"/></edges>')
-    subprocess.run([exe, "-n", f"{name}.nod.xml", "-e", f"{name}.edg.xml", "-o", f"{name}.net.xml"],
-                   cwd=tmp, check=True, capture_output=True)
-    (tmp / f"{name}.rou.xml").write_text(
-        '<routes><vType id="car" vClass="passenger" sigma="0" maxSpeed="30" width="1.8"/>'
+    return plain_network(
+        tmp, name, '<node id="a" x="0" y="0"/><node id="b" x="1500" y="0"/><node id="c" x="3000" y="0"/>',
+        f'<edge id="e1" from="a" to="b" numLanes="2" speed="33.5" width="{width}"/>'
+        f'<edge id="e2" from="b" to="c" numLanes="2" speed="33.5" width="{width}"/>',
+        '<vType id="car" vClass="passenger" sigma="0" maxSpeed="30" width="1.8"/>'
         '<route id="r" edges="e1 e2"/>'
         '<flow id="bg" type="car" route="r" begin="0" end="60" vehsPerHour="300" departSpeed="max"/>'
         '<vehicle id="ego" type="car" route="r" depart="2" departLane="0" departSpeed="max">'
-        '<param key="nlk.profile" value="balanced"/></vehicle></routes>')
-    cfg = tmp / f"{name}.sumocfg"
-    cfg.write_text(f'<configuration><input><net-file value="{name}.net.xml"/><route-files value="{name}.rou.xml"/>'
-                   '</input><time><step-length value="0.1"/></time><processing>'
-                   '<lateral-resolution value="0.25"/></processing></configuration>')
-    return cfg
+        '<param key="nlk.profile" value="balanced"/></vehicle>', step_length_s=0.1)
 
 
 def _nlk(*args, cwd):

@@ -1,9 +1,6 @@
 """NLKController with real libsumo (one simulation at a time, always closed)."""
 
 import logging
-import shutil
-import subprocess
-import os
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +8,7 @@ import pytest
 
 libsumo = pytest.importorskip("libsumo")
 
+from sumo_nets import ramp_network
 from nlk.networks import lane_centerline, test_highway_files
 from nlk.plugin.road import ReferenceLine
 from nlk.plugin.jobs import highway_road
@@ -124,17 +122,6 @@ def test_faults_hand_back_and_take_back(caplog):
         libsumo.close()
 
 
-def _netconvert(out: Path) -> Path:
-    import sumo
-    exe = os.path.join(sumo.SUMO_HOME, "bin", "netconvert")
-    for f in (DATA / "ramp").iterdir():
-        if f.suffix in (".xml", ".sumocfg"):
-            shutil.copy(f, out / f.name)
-    subprocess.run([exe, "-n", "ramp.nod.xml", "-e", "ramp.edg.xml", "-x", "ramp.con.xml", "-o", "ramp.net.xml"],
-                   cwd=out, check=True, capture_output=True)
-    return out / "ramp.sumocfg"
-
-
 def _fcd(path: Path, prefix="ego") -> dict:
     """(t, x, y, angle) rows of the vehicles whose id starts with ``prefix``, from an FCD file."""
     import xml.etree.ElementTree as ET
@@ -158,7 +145,7 @@ def _lateral_jumps(x, y, yaw):
 
 
 def _run_ramp(tmp_path, extra_vehicles=""):
-    cfg = _netconvert(tmp_path)
+    cfg = ramp_network(tmp_path)
     if extra_vehicles:
         rou = tmp_path / "ramp.rou.xml"
         rou.write_text(rou.read_text().replace("</routes>", extra_vehicles + "</routes>"))

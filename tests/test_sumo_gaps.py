@@ -33,77 +33,73 @@ def _gap(front, rear):
     return V.getLanePosition(front) - V.getLength(front) - V.getLanePosition(rear)
 
 
-def test_no_lane_change_beside_a_car_until_the_gap_opens():
-    """Ego on the left lane is asked to change right with a car beside it: it waits; once the
-    car has dropped back far enough it changes, never closer than SUMO's secure gap."""
+def _ask_right_change(ego_pos, other, other_pos, steps, each):
+    """Ego on the left lane at 30 m/s and ``other`` on the right lane held at 30 m/s (SUMO
+    speed and lane-change control off); at t = 2 s the ego is asked to change right;
+    ``each(controller, t)`` runs after every step. Returns the controller, the number of
+    collisions and the final lane index of the ego and of ``other``."""
     _start()
     lid = None
     try:
-        _add("ego", 1, 300, 30.0)
-        _add("side", 0, 302, 30.0)
+        _add("ego", 1, ego_pos, 30.0)
+        _add(other, 0, other_pos, 30.0)
         c = NLKController(libsumo, egos={"ego": "balanced"}, seed=1)
         lid = libsumo.addStepListener(c)
-        collisions, start_gap = 0, None
-        for k in range(400):
+        collisions = 0
+        for k in range(steps):
             libsumo.simulationStep()
             t = libsumo.simulation.getTime()
             if k == 0:
-                _hold("side", 30.0)
+                _hold(other, 30.0)
                 libsumo.vehicle.setSpeed("ego", 30.0)
             if t == 2.0:
                 c.request_lane_change("ego", -1)
-            if t == 10.0:
-                _hold("side", 25.0)      # drops back: the gap opens at 5 m/s
+            each(c, t)
             collisions += libsumo.simulation.getCollidingVehiclesNumber()
-            starts = [e for e in c.events if e.kind == "lane_change" and not e.reason.startswith("aborted")]
-            if starts and start_gap is None:
-                start_gap = _gap("ego", "side")
-                start_t = t
-        assert start_gap is not None, c.events
-        assert start_t > 10.0                                   # not while the car was beside
-        secure = libsumo.vehicle.getSecureGap("side", 25.0, 30.0, libsumo.vehicle.getDecel("ego"), "ego")
-        assert start_gap - libsumo.vehicle.getMinGap("side") >= secure
-        assert libsumo.vehicle.getLaneIndex("ego") == 0         # and it got there
-        assert collisions == 0
+        return c, collisions, libsumo.vehicle.getLaneIndex("ego"), libsumo.vehicle.getLaneIndex(other)
     finally:
         if lid is not None:
             libsumo.removeStepListener(lid)
         libsumo.close()
+
+
+def test_no_lane_change_beside_a_car_until_the_gap_opens():
+    """Ego on the left lane is asked to change right with a car beside it: it waits; once the
+    car has dropped back far enough it changes, never closer than SUMO's secure gap."""
+    seen = {}
+
+    def each(c, t):
+        if t == 10.0:
+            _hold("side", 25.0)      # drops back: the gap opens at 5 m/s
+        starts = [e for e in c.events if e.kind == "lane_change" and not e.reason.startswith("aborted")]
+        if starts and "gap" not in seen:
+            V = libsumo.vehicle
+            seen.update(gap=_gap("ego", "side"), t=t, min_gap=V.getMinGap("side"),
+                        secure=V.getSecureGap("side", 25.0, 30.0, V.getDecel("ego"), "ego"))
+
+    c, collisions, ego_lane, _ = _ask_right_change(300, "side", 302, 400, each)
+    assert "gap" in seen, c.events
+    assert seen["t"] > 10.0                                     # not while the car was beside
+    assert seen["gap"] - seen["min_gap"] >= seen["secure"]
+    assert ego_lane == 0                                        # and it got there
+    assert collisions == 0
 
 
 def test_lane_change_aborted_when_a_fast_car_closes_the_gap():
     """The gap behind is fine when the change starts; a car behind on the target lane then
     speeds up: the driver steers back to its lane before the crossing, no collision."""
-    _start()
-    lid = None
-    try:
-        _add("ego", 1, 400, 30.0)
-        _add("fast", 0, 330, 30.0)
-        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=1)
-        lid = libsumo.addStepListener(c)
-        collisions = 0
-        for k in range(300):
-            libsumo.simulationStep()
-            t = libsumo.simulation.getTime()
-            if k == 0:
-                _hold("fast", 30.0)
-                libsumo.vehicle.setSpeed("ego", 30.0)
-            if t == 2.0:
-                c.request_lane_change("ego", -1)
-            started = [e for e in c.events if e.kind == "lane_change"]
-            if started and libsumo.vehicle.getSpeed("fast") < 40.0:
-                _hold("fast", 45.0)
-            collisions += libsumo.simulation.getCollidingVehiclesNumber()
-        kinds = [e.reason for e in c.events if e.kind == "lane_change"]
-        assert kinds and kinds[0].startswith("right"), c.events
-        assert any(r.startswith("aborted") for r in kinds), kinds
-        assert c.counters["lane_changes_aborted"] >= 1
-        assert collisions == 0
-        assert libsumo.vehicle.getLaneIndex("fast") == 0
-    finally:
-        if lid is not None:
-            libsumo.removeStepListener(lid)
-        libsumo.close()
+    def each(c, t):
+        started = [e for e in c.events if e.kind == "lane_change"]
+        if started and libsumo.vehicle.getSpeed("fast") < 40.0:
+            _hold("fast", 45.0)
+
+    c, collisions, _, fast_lane = _ask_right_change(400, "fast", 330, 300, each)
+    kinds = [e.reason for e in c.events if e.kind == "lane_change"]
+    assert kinds and kinds[0].startswith("right"), c.events
+    assert any(r.startswith("aborted") for r in kinds), kinds
+    assert c.counters["lane_changes_aborted"] >= 1
+    assert collisions == 0
+    assert fast_lane == 0
 
 
 def test_lane_sequence_from_a_junction_lane_continues_along_the_route():

@@ -10,6 +10,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from nlk.plugin.road import arc_polyline, round_corners
+from sumo_nets import plain_network
 
 
 def _dist_to_polyline(q, v):
@@ -129,24 +130,16 @@ libsumo = pytest.importorskip("libsumo")
 
 
 def _kinked_network(tmp, rise_m):
-    import sumo
-    (tmp / "k.nod.xml").write_text(
-        f'<nodes><node id="A" x="0" y="0"/><node id="B" x="600" y="0"/><node id="C" x="1200" y="{rise_m}"/>'
-        f'<node id="D" x="1800" y="{rise_m}"/></nodes>')
-    (tmp / "k.edg.xml").write_text(
-        '<edges><edge id="ab" from="A" to="B" numLanes="2" speed="33.5"/>'
+    return plain_network(
+        tmp, "k",
+        f'<node id="A" x="0" y="0"/><node id="B" x="600" y="0"/><node id="C" x="1200" y="{rise_m}"/>'
+        f'<node id="D" x="1800" y="{rise_m}"/>',
+        '<edge id="ab" from="A" to="B" numLanes="2" speed="33.5"/>'
         '<edge id="bc" from="B" to="C" numLanes="2" speed="33.5"/>'
-        '<edge id="cd" from="C" to="D" numLanes="2" speed="33.5"/></edges>')
-    (tmp / "k.rou.xml").write_text(
-        '<routes><vType id="car" lcStrategic="0" lcSpeedGain="0" lcKeepRight="0"/>'
+        '<edge id="cd" from="C" to="D" numLanes="2" speed="33.5"/>',
+        '<vType id="car" lcStrategic="0" lcSpeedGain="0" lcKeepRight="0"/>'
         '<route id="r" edges="ab bc cd"/><vehicle id="ego" type="car" route="r" depart="0" departSpeed="max" '
-        'departLane="0"><param key="nlk.profile" value="aggressive"/></vehicle></routes>')
-    (tmp / "k.sumocfg").write_text(
-        '<configuration><input><net-file value="k.net.xml"/><route-files value="k.rou.xml"/></input>'
-        '<processing><lateral-resolution value="0.25"/></processing></configuration>')
-    subprocess.run([os.path.join(sumo.SUMO_HOME, "bin", "netconvert"), "-n", "k.nod.xml", "-e", "k.edg.xml",
-                    "-o", "k.net.xml"], cwd=tmp, check=True, capture_output=True)
-    return tmp / "k.sumocfg"
+        'departLane="0"><param key="nlk.profile" value="aggressive"/></vehicle>')
 
 
 def _drive(cfg, tmp):
@@ -193,21 +186,13 @@ def test_tight_junction_turn_is_left_to_sumo_and_the_ego_taken_back(tmp_path, ca
     """A right-angle turn at a junction (radius well under 40 m): the lane sequence ends
     before it, SUMO drives the turn (one warning naming it), NLK takes the ego back on the
     next edge and it arrives; the ego never leaves its lane."""
-    import sumo
-    (tmp_path / "t.nod.xml").write_text('<nodes><node id="A" x="0" y="0"/><node id="B" x="300" y="0"/>'
-                                        '<node id="C" x="300" y="300"/></nodes>')
-    (tmp_path / "t.edg.xml").write_text('<edges><edge id="ab" from="A" to="B" numLanes="1" speed="14"/>'
-                                        '<edge id="bc" from="B" to="C" numLanes="1" speed="14"/></edges>')
-    (tmp_path / "t.rou.xml").write_text(
-        '<routes><route id="r" edges="ab bc"/><vehicle id="ego" route="r" depart="0" departSpeed="max">'
-        '<param key="nlk.profile" value="balanced"/></vehicle></routes>')
-    (tmp_path / "t.sumocfg").write_text(
-        '<configuration><input><net-file value="t.net.xml"/><route-files value="t.rou.xml"/></input>'
-        '<processing><lateral-resolution value="0.25"/></processing></configuration>')
-    subprocess.run([os.path.join(sumo.SUMO_HOME, "bin", "netconvert"), "-n", "t.nod.xml", "-e", "t.edg.xml",
-                    "-o", "t.net.xml"], cwd=tmp_path, check=True, capture_output=True)
+    cfg = plain_network(
+        tmp_path, "t", '<node id="A" x="0" y="0"/><node id="B" x="300" y="0"/><node id="C" x="300" y="300"/>',
+        '<edge id="ab" from="A" to="B" numLanes="1" speed="14"/><edge id="bc" from="B" to="C" numLanes="1" speed="14"/>',
+        '<route id="r" edges="ab bc"/><vehicle id="ego" route="r" depart="0" departSpeed="max">'
+        '<param key="nlk.profile" value="balanced"/></vehicle>')
     with caplog.at_level(logging.WARNING, logger="nlk.sumo"):
-        df, c = _drive(tmp_path / "t.sumocfg", tmp_path)
+        df, c = _drive(cfg, tmp_path)
     kinds = [e.kind for e in c.events]
     assert kinds == ["attach", "handback", "retake", "arrived"], c.events
     assert c.events[1].reason.startswith("junction turn ':B_0_0'") and "m radius" in c.events[1].reason

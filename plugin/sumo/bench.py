@@ -13,22 +13,12 @@ for libsumo: ratio <= 1.5 at 0.1 s steps, <= 2.0 at 0.01 s.
 
 from __future__ import annotations
 
-import os
 import time
+
+from .scenario import sumo_binary
 
 PROFILES = ("balanced", "cautious", "aggressive")
 FLOORS = {0.1: 1.5, 0.01: 2.0}
-
-
-def _sumo_binary() -> str:
-    try:
-        import sumo
-        exe = os.path.join(sumo.SUMO_HOME, "bin", "sumo")
-        if os.path.isfile(exe):
-            return exe
-    except ImportError:  # pragma: no cover
-        pass
-    return "sumo"
 
 
 def _add_demand(api, n: int) -> None:
@@ -85,7 +75,7 @@ def measure(api_name: str = "libsumo", nlk: bool = True, n: int = 200, step_s: f
 
         import traci as api
         with contextlib.redirect_stdout(io.StringIO()):     # traci prints "Retrying in 1 seconds"
-            api.start([_sumo_binary()] + args)
+            api.start([sumo_binary()] + args)
     ctrl = lid = None
     try:
         _add_demand(api, n)

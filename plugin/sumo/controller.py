@@ -442,7 +442,7 @@ class NLKController(_Base):
                         # on the turn its lane sequence stops before, or already past it (a short
                         # turn can be crossed within one SUMO step)
                         lost.append(i)
-                        lost_why.append(f"junction turn {turn!r} of {self.net.tight_turn_m(turn):.0f} m radius "
+                        lost_why.append(f"junction turn {turn!r} of {sch.tight_turn_radius_m:.0f} m radius "
                                         f"(tighter than the driver model previews)")
                         continue
                     # SUMO moved it to another lane: its own lane change, a TraCI request, moveTo
@@ -545,10 +545,7 @@ class NLKController(_Base):
         if ln.internal:
             # a junction lane belongs to no route edge: return the index of the edge before the
             # junction (SUMO's route index may already point past it: the front is measured)
-            nxt, hops = ln, 0
-            while nxt.internal and nxt.links and hops < 16:
-                nxt = self.net.lane(nxt.links[0][1] or nxt.links[0][0])
-                hops += 1
+            nxt = self.net.after_junction(ln)
             if not nxt.internal:
                 for k in range(max(ri - 1, 0), len(route)):
                     if route[k] == nxt.edge:
@@ -748,22 +745,19 @@ class NLKController(_Base):
             back = max(((x, nid) for nid, x in cands if nid != vid and p - rng <= x < p), default=None)
             ve = float(self.speed_mps[i])
             hw, tc = self.accept_headway_s, max(float(t_cross_s), 0.0)
-            if lead is not None:
-                x, nid = lead
-                vo = self._speed_of(nid)
-                length, _, decel = self._vinfo(nid)
-                gap = x - length - p - self._vinfo(vid)[1]
-                need = factor * (float(V.getSecureGap(vid, ve, vo, decel, nid)) + hw * ve)
-                if min(gap, gap + (vo - ve) * tc) < need:
-                    return "leader"
-            if back is not None:
-                x, nid = back
-                vo = self._speed_of(nid)
-                length_e, _, decel_e = self._vinfo(vid)
-                gap = p - length_e - x - self._vinfo(nid)[1]
-                need = factor * (float(V.getSecureGap(nid, vo, ve, decel_e, vid)) + hw * vo)
-                if min(gap, gap + (ve - vo) * tc) < need:
-                    return "follower"
+
+            def too_short(rear, x_rear, v_rear, front, x_front, v_front):
+                # bumper to bumper less the rear's minGap, now and at the crossing, against
+                # the rear's secure gap behind the front vehicle (plus the headway)
+                length_f, _, decel_f = self._vinfo(front)
+                gap = x_front - length_f - x_rear - self._vinfo(rear)[1]
+                need = factor * (float(V.getSecureGap(rear, v_rear, v_front, decel_f, front)) + hw * v_rear)
+                return min(gap, gap + (v_front - v_rear) * tc) < need
+
+            if lead is not None and too_short(vid, p, ve, lead[1], lead[0], self._speed_of(lead[1])):
+                return "leader"
+            if back is not None and too_short(back[1], back[0], self._speed_of(back[1]), vid, p, ve):
+                return "follower"
         except Exception:   # a vehicle left between the calls: judge again next time
             return "follower"
         return ""

@@ -62,6 +62,7 @@ class Chain:
     at_route_end: bool = False
     pos: dict = field(default_factory=dict)
     tight_turn: str = ""  # the junction turn the chain stops before (left to SUMO), or ""
+    tight_turn_radius_m: float = np.inf   # its mean radius
 
     def index_of(self, lane_id: str, hint: int = 0) -> int:
         j = self.pos.get(lane_id, -1)
@@ -232,28 +233,24 @@ class LaneNetwork:
                 total += cur.shape_len
                 if not cur.links:
                     break
-                cur = self.lane(cur.links[0][1] or cur.links[0][0])
+                cur = self.next_lane(cur)
                 hops += 1
             r = total / abs(turn) if abs(turn) > np.radians(30.0) else np.inf
             self._turn_radius[key] = r
-            self._turn_radius[via_lane] = min(r, self._turn_radius.get(via_lane, np.inf))
         return r
 
-    def tight_turn_m(self, lane_id: str) -> float:
-        """Mean radius (m) of a junction-internal lane that turns by more than 30 degrees, inf
-        otherwise (cached)."""
-        r = self._turn_radius.get(lane_id)       # set by connection_radius_m when known
-        if r is None:
-            ln = self.lane(lane_id)
-            r = np.inf
-            if ln.internal and len(ln.shape) > 1:
-                d = np.diff(ln.shape, axis=0)
-                h = np.arctan2(d[:, 1], d[:, 0])
-                turn = abs(float(np.sum(np.angle(np.exp(1j * np.diff(h)))))) if len(h) > 1 else 0.0
-                if turn > np.radians(30.0):
-                    r = ln.shape_len / turn
-            self._turn_radius[lane_id] = r
-        return r
+    def next_lane(self, ln: Lane) -> Lane:
+        """The lane an internal lane continues into (its first link)."""
+        return self.lane(ln.links[0][1] or ln.links[0][0])
+
+    def after_junction(self, ln: Lane) -> Lane:
+        """The first normal lane after internal lane ``ln`` (``ln`` itself if it is normal or
+        its internal lanes end without a link)."""
+        hops = 0
+        while ln.internal and ln.links and hops < 16:
+            ln = self.next_lane(ln)
+            hops += 1
+        return ln
 
     def behind(self, lane_id: str, range_m: float) -> list:
         """Lanes that lead into ``lane_id`` (through junction-internal lanes), up to
@@ -305,17 +302,18 @@ class LaneNetwork:
     # ------------------------------------------------------------------ chains
     def _ahead(self, start: str, route, ri: int, need_m: float):
         """Lanes after ``start`` along the route until ``need_m`` of length is collected:
-        (lane ids, the route ends there, id of the tight junction turn it stops before or "")."""
+        (lane ids, the route ends there, (id, mean radius) of the tight junction turn it stops
+        before or ("", inf))."""
         out = []
         got = 0.0
         cur = self.lane(start)
-        end, tight = False, ""
+        end, tight = False, ("", np.inf)
         while got < need_m:
             if cur.internal:
                 if not cur.links:
                     end = True
                     break
-                nxt = self.lane(cur.links[0][1] or cur.links[0][0])
+                nxt = self.next_lane(cur)
             else:
                 if ri + 1 >= len(route):
                     end = True
@@ -326,9 +324,11 @@ class LaneNetwork:
                     break
                 to, via = min(cands, key=lambda c: abs(int(c[0].rsplit("_", 1)[1]) - cur.index))
                 nxt = self.lane(via or to)
-            if nxt.internal and not cur.internal and self.connection_radius_m(cur.id, nxt.id) < MIN_TURN_RADIUS_M:
-                tight = nxt.id          # a turn the driver model cannot preview: SUMO takes it
-                break
+            if nxt.internal and not cur.internal:
+                r = self.connection_radius_m(cur.id, nxt.id)
+                if r < MIN_TURN_RADIUS_M:
+                    tight = (nxt.id, r)     # a turn the driver model cannot preview: SUMO takes it
+                    break
             if not nxt.internal:
                 ri = ri + 1
             out.append(nxt.id)
@@ -350,7 +350,7 @@ class LaneNetwork:
             pts, src, corners = round_corners(raw, self.corner_deviation_m)
             widths = raw_w[src]
             self._warn_sharp(corners, raw, lanes)
-            if (end or tight) and len(pts) > 1:
+            if (end or tight[0]) and len(pts) > 1:
                 # the sequence ends (route end, or a turn left to SUMO): a straight run-out along
                 # its last heading, for the driver's preview only (a far point clamped to the
                 # line's last vertex would swing the steering as the vehicle nears it)
@@ -371,7 +371,7 @@ class LaneNetwork:
             factors = np.array([(e - s0) / ln.length if ln.length > 0 else 0.0
                                 for s0, e, ln in zip(starts, ends, lanes)])
             ch = Chain(ids, starts, factors, line, float(self.lines.length[line]), 0.0, end,
-                       {i: k for k, i in enumerate(ids)}, tight)
+                       {i: k for k, i in enumerate(ids)}, *tight)
             self._chains[ids] = ch
             self.by_line[line] = ch
         # base distance is per vehicle (kept by the controller); return the shared chain

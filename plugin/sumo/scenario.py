@@ -114,7 +114,8 @@ class Progress:
             self.stream.flush()
 
 
-def _sumo_binary(gui: bool) -> str:
+def sumo_binary(gui: bool = False) -> str:
+    """Path of the sumo (or sumo-gui) binary of the eclipse-sumo wheel, else the name on PATH."""
     try:
         import sumo
         exe = os.path.join(sumo.SUMO_HOME, "bin", "sumo-gui" if gui else "sumo")
@@ -212,7 +213,7 @@ def _run(out, config, profiles, speed_mph, seed, duration_s, step_length_s, trac
 
                 import traci as api
                 with contextlib.redirect_stdout(io.StringIO()):     # "Retrying in 1 seconds"
-                    api.start([_sumo_binary(gui)] + args + (["--start", "--quit-on-end"] if gui else []),
+                    api.start([sumo_binary(gui)] + args + (["--start", "--quit-on-end"] if gui else []),
                               stdout=subprocess.DEVNULL)
             else:
                 import libsumo as api

@@ -109,6 +109,11 @@ def figures(frames: dict, out_dir, curves=None, ref_line=None) -> list:
 
     out = Path(out_dir)
     paths = []
+
+    def save(fig, name):
+        paths.append(out / name)
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
     fig, ax = plt.subplots(figsize=(8, 5))
     for vid, df in frames.items():
         ax.plot(df["x_m"], df["y_m"], lw=0.8, label=vid)
@@ -117,9 +122,7 @@ def figures(frames: dict, out_dir, curves=None, ref_line=None) -> list:
     ax.set_ylabel("y (m)")
     ax.set_title("Track of the egos")
     ax.legend()
-    paths.append(out / "track.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "track.png")
 
     fig, ax = plt.subplots(figsize=(10, 4))
     for vid, df in frames.items():
@@ -130,9 +133,7 @@ def figures(frames: dict, out_dir, curves=None, ref_line=None) -> list:
     ax.set_xlabel("distance along the road (m)")
     ax.set_ylabel("lateral offset (m, + left)")
     ax.legend()
-    paths.append(out / "offset.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "offset.png")
 
     cs = [c for c in (curves or ()) if c.kind == "curve"]
     if cs:
@@ -152,9 +153,7 @@ def figures(frames: dict, out_dir, curves=None, ref_line=None) -> list:
         ax.set_xlabel("distance along the road (m)")
         ax.set_ylabel("lateral offset (m, + left)")
         ax.legend()
-        paths.append(out / "curve.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+        save(fig, "curve.png")
 
     fig, axs = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
     for vid, df in frames.items():
@@ -164,7 +163,5 @@ def figures(frames: dict, out_dir, curves=None, ref_line=None) -> list:
     axs[1].set_ylabel("far angle (deg)")
     axs[1].set_xlabel("time (s)")
     axs[0].legend()
-    paths.append(out / "angles.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "angles.png")
     return paths
