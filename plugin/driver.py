@@ -215,17 +215,12 @@ def find_curves(s: np.ndarray, kappa: np.ndarray, smooth_m: float = 20.0, thresh
     n = max(int(round(smooth_m / ds)), 1)
     k = np.convolve(np.pad(kappa, (n // 2, n - 1 - n // 2), mode="edge"), np.ones(n) / n, mode="valid")
     sign = np.where(k > threshold, 1, np.where(k < -threshold, -1, 0))
-    curves = []
-    i, M = 0, len(s)
-    while i < M:
-        if sign[i] == 0:
-            i += 1
-            continue
-        j = i
-        while j + 1 < M and sign[j + 1] == sign[i]:
-            j += 1
-        curves.append([s[i], s[j], int(sign[i]), i, j])
-        i = j + 1
+    # runs of one nonzero sign: [start, end] grid indices
+    change = np.flatnonzero(np.diff(sign)) + 1
+    first = np.concatenate([[0], change])
+    last = np.concatenate([change, [len(s)]]) - 1
+    run = sign[first] != 0
+    curves = [[s[i], s[j], int(sign[i]), int(i), int(j)] for i, j in zip(first[run], last[run])]
     merged = []
     for c in curves:
         if merged and c[2] == merged[-1][2] and c[0] - merged[-1][1] <= merge_gap_m:
@@ -250,13 +245,15 @@ def smootherstep(t):
 
 
 def _keyframe_curve(s, keys):
-    """Quintic interpolation through (position, value) keys, 0 outside (C2 continuous)."""
+    """Quintic interpolation through (position, value) keys on a sorted grid ``s``, 0 outside
+    (C2 continuous)."""
     out = np.zeros_like(s)
     for (s0, v0), (s1, v1) in zip(keys[:-1], keys[1:]):
         if s1 <= s0:
             continue
-        sel = (s >= s0) & (s < s1)
-        out[sel] = v0 + (v1 - v0) * smootherstep((s[sel] - s0) / (s1 - s0))
+        # s is sorted: the points with s0 <= s < s1 are one slice
+        a, b = np.searchsorted(s, [s0, s1], side="left")
+        out[a:b] = v0 + (v1 - v0) * smootherstep((s[a:b] - s0) / (s1 - s0))
     return out
 
 
@@ -316,7 +313,7 @@ def vehicle_seed(seed: int, key: str) -> np.random.SeedSequence:
     return np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(key.encode("utf-8"))])
 
 
-_NOISE_CHUNK = 1024
+_NOISE_CHUNK = 256
 
 
 class DriverArray:
@@ -351,7 +348,9 @@ class DriverArray:
         self.max_rate = np.deg2rad(np.asarray(max_steering_wheel_rate_degps, float)) / self.ratio * self.dt_s
         self.delay_steps = np.round(P["reaction_delay_s"] / self.dt_s).astype(int)
         self._buf_len = int(self.delay_steps.max(initial=0)) + 1
-        self._buf = np.zeros((self._buf_len, n, 3))
+        # the delay line of each vehicle is contiguous (vehicle, step, input): one vehicle's
+        # steps are read and written together
+        self._buf = np.zeros((n, self._buf_len, 3))
         self._head = 0
         lag = P["neuromuscular_lag_s"]
         self.lag_alpha = np.where(lag > 0, 1.0 - np.exp(-self.dt_s / np.maximum(lag, 1e-12)), 1.0)
@@ -381,11 +380,48 @@ class DriverArray:
         pos = self._chunk_pos
         if pos.max(initial=0) >= _NOISE_CHUNK:
             for i in np.flatnonzero(pos >= _NOISE_CHUNK):
-                self._chunk[i] = self._rngs[i].standard_normal((_NOISE_CHUNK, 2))
+                self._rngs[i].standard_normal(out=self._chunk[i])
                 pos[i] = 0
         w = self._chunk[self._cols, pos]
         self._chunk_pos = pos + 1
         return w
+
+    def white_block(self, steps: int) -> np.ndarray:
+        """The next ``steps`` white-noise samples of every vehicle's stream, shape (N, steps, 2):
+        the samples ``steps`` calls of :meth:`_white` would give."""
+        pos, short, extra = self.white_plan(steps)
+        out = self._chunk[self._cols[:, None], np.minimum(pos[:, None] + np.arange(steps), _NOISE_CHUNK - 1)]
+        rows = np.flatnonzero(short >= 0)
+        out[rows] = extra[short[rows]]
+        return out
+
+    def white_plan(self, steps: int):
+        """Take the next ``steps`` white-noise samples of every stream without copying them.
+
+        Returns ``(pos, short, extra)``: vehicle i's samples are ``_chunk[i, pos[i] + k]``
+        (k < steps) when ``short[i] < 0`` (those rows of ``_chunk`` are left as they are),
+        else ``extra[short[i], k]`` (its chunk ran out on the way and was refilled; ``extra``
+        has shape (M, steps, 2)). The stream positions
+        advance by ``steps`` as after ``steps`` calls of :meth:`_white`.
+        """
+        pos = self._chunk_pos.copy()
+        short = np.full(self.n, -1, dtype=np.int64)
+        need = np.flatnonzero(pos + steps > _NOISE_CHUNK)
+        extra = np.zeros((len(need), steps, 2))
+        if len(need):
+            for r, i in enumerate(need):
+                got = max(_NOISE_CHUNK - int(pos[i]), 0)
+                extra[r, :got] = self._chunk[i, _NOISE_CHUNK - got:]
+                while got < steps:      # new chunks, as _white draws them when one runs out
+                    self._rngs[i].standard_normal(out=self._chunk[i])
+                    take = min(_NOISE_CHUNK, steps - got)
+                    extra[r, got:got + take] = self._chunk[i, :take]
+                    got += take
+                    self._chunk_pos[i] = take
+                short[i] = r
+        ok = short < 0
+        self._chunk_pos[ok] = pos[ok] + steps
+        return pos, short, extra
 
     # per-vehicle arrays (first axis = vehicle) and lists, for take/concat
     _ARRAYS = ("ratio", "max_delta", "max_rate", "delay_steps", "lag_alpha", "noise_a", "noise_b",
@@ -400,10 +436,10 @@ class DriverArray:
 
     def _delay_line(self, length: int) -> np.ndarray:
         """The delay buffer rolled so that the newest entry is last, padded to ``length``."""
-        rolled = np.roll(self._buf, -self._head, axis=0)
-        if length > rolled.shape[0]:
-            pad = np.repeat(rolled[:1], length - rolled.shape[0], axis=0)
-            rolled = np.concatenate([pad, rolled], axis=0)
+        rolled = np.roll(self._buf, -self._head, axis=1)
+        if length > rolled.shape[1]:
+            pad = np.repeat(rolled[:, :1], length - rolled.shape[1], axis=1)
+            rolled = np.concatenate([pad, rolled], axis=1)
         return rolled
 
     def take(self, idx) -> "DriverArray":
@@ -419,7 +455,7 @@ class DriverArray:
         for name in self._LISTS:
             setattr(out, name, [getattr(self, name)[i] for i in idx])
         out._buf_len = self._buf_len
-        out._buf = self._delay_line(self._buf_len)[:, idx].copy()
+        out._buf = self._delay_line(self._buf_len)[idx].copy()
         out._head = 0
         out._cols = np.arange(out.n)
         return out
@@ -437,14 +473,14 @@ class DriverArray:
         for name in DriverArray._LISTS:
             setattr(out, name, list(getattr(a, name)) + list(getattr(b, name)))
         out._buf_len = max(a._buf_len, b._buf_len)
-        out._buf = np.concatenate([a._delay_line(out._buf_len), b._delay_line(out._buf_len)], axis=1)
+        out._buf = np.concatenate([a._delay_line(out._buf_len), b._delay_line(out._buf_len)], axis=0)
         out._head = 0
         out._cols = np.arange(out.n)
         return out
 
     def prime(self, inputs: np.ndarray) -> None:
         """Fill the delay line with (e_near, e_far, feedforward), shape (N, 3), e.g. at start."""
-        self._buf[:] = inputs[None]
+        self._buf[:] = inputs[:, None]
 
     def set_steering(self, delta_f_rad, integral=None) -> None:
         """Initialise the steering state (front wheel angle, rad) and the integral."""
@@ -471,10 +507,10 @@ class DriverArray:
         """
         buf = self._buf
         head = self._head
-        buf[head, :, 0] = e_near
-        buf[head, :, 1] = e_far
-        buf[head, :, 2] = feedforward
-        delayed = buf[(head - self.delay_steps) % self._buf_len, self._cols]
+        buf[:, head, 0] = e_near
+        buf[:, head, 1] = e_far
+        buf[:, head, 2] = feedforward
+        delayed = buf[self._cols, (head - self.delay_steps) % self._buf_len]
         en, ef, ff = delayed[:, 0], delayed[:, 1], delayed[:, 2]
         self._head = (head + 1) % self._buf_len
         w = self._white()

@@ -9,16 +9,27 @@ operations only. No SUMO module is imported here.
 
 from __future__ import annotations
 
+import threading
 from typing import Sequence
 
 import numpy as np
 
 from .driver import DriverArray, path_limits, preferred_offset, smootherstep
+from .perception import _U as _PERCEPTION_U
 from .perception import Angles, perceive, wrap_angle
 from .profiles import Profile, load_profile
 from .road import RoadLines
 from .vehicle import VehicleFleet, VehicleParams, lateral_matrices
 
+
+_KERNEL_LOCK = threading.Lock()
+
+#: The implementations of :meth:`Fleet.step` (see the ``kernel`` parameter).
+KERNELS = ("compiled", "numpy")
+
+#: Half width of the search around an ``s_hint`` of :meth:`Fleet.change_line` (m): a
+#: distance along parallel lanes differs by at most the lane spacing times the turn angle.
+HINT_WINDOW_M = 50.0
 
 #: Half span of the finite differences for the preferred path's curvature (m).
 FF_SPAN_M = 5.0
@@ -58,11 +69,20 @@ class Fleet:
         Run seed.
     dt_s : float
         Internal step (s), 0.01 by default (100 Hz).
+    kernel : {"compiled", "numpy"}
+        How :meth:`step` is computed: ``"compiled"`` (default) runs perception, driver and
+        vehicle of every vehicle as one compiled loop (:mod:`nlk.plugin.kernel`, numba);
+        ``"numpy"`` runs the reference array code of :mod:`nlk.plugin.perception`,
+        :mod:`nlk.plugin.driver` and :mod:`nlk.plugin.vehicle`. Both give the same numbers
+        (to rounding, tested); the compiled one is 5-50 times faster.
     """
 
     def __init__(self, lines: RoadLines, profiles: Sequence[Profile | str], line_ids: Sequence[int],
                  keys: Sequence[str] | None = None, vehicle: VehicleParams | None = None,
-                 seed: int = 0, dt_s: float = 0.01) -> None:
+                 seed: int = 0, dt_s: float = 0.01, kernel: str = "compiled") -> None:
+        if kernel not in KERNELS:
+            raise ValueError(f"Fleet: kernel must be one of {', '.join(map(repr, KERNELS))}, got {kernel!r}")
+        self.kernel = kernel
         self.lines = lines
         self.profiles = [load_profile(p) for p in profiles]
         n = len(self.profiles)
@@ -93,6 +113,7 @@ class Fleet:
         self._uniform_every = int(pe[0]) if n and np.all(pe == pe[0]) else 0
         self._all = np.arange(n)
         self._path_cache: dict = {}
+        self._path_used = 0
         self._path_grid = np.zeros(0)
         self._path_lower = np.zeros(0)
         self._path_kappa = np.zeros(0)
@@ -130,12 +151,25 @@ class Fleet:
                 dstar = preferred_offset(g["s"], g["k"], g["w"], *args)
                 lower, upper = path_limits(g["w"], *args)
                 kpath = _path_curvature(g["s"], g["h"], dstar, FF_SPAN_M)
-                self._path_cache[key] = (len(self._path_grid), len(dstar))
-                self._path_grid = np.concatenate([self._path_grid, dstar])
-                self._path_kappa = np.concatenate([self._path_kappa, kpath])
-                self._path_lower = np.concatenate([self._path_lower, lower])
-                self._path_upper = np.concatenate([self._path_upper, upper])
+                self._path_cache[key] = (self._path_used, len(dstar))
+                self._append_path(dstar, kpath, lower, upper)
             self._path_off[i], self._path_cnt[i] = self._path_cache[key]
+
+    def _append_path(self, *columns) -> None:
+        """Append one preferred path's grid columns (d*, curvature, lower, upper) to the
+        path buffers, which grow by doubling (a vehicle meeting a new line costs that line's
+        length, not the length of every path so far)."""
+        used, n = self._path_used, len(columns[0])
+        names = ("_path_grid", "_path_kappa", "_path_lower", "_path_upper")
+        if used + n > len(self._path_grid):
+            cap = max(used + n, 2 * len(self._path_grid))
+            for name in names:
+                buf = np.zeros(cap)
+                buf[:used] = getattr(self, name)[:used]
+                setattr(self, name, buf)
+        for name, col in zip(names, columns):
+            getattr(self, name)[used:used + n] = col
+        self._path_used = used + n
 
     def _path_index(self, s_m, idx):
         idx = slice(None) if idx is None else idx
@@ -194,13 +228,14 @@ class Fleet:
 
         The offset relative to the new line is carried into the preferred path and removed
         over ``duration_s``, so the driver steers across as a person would instead of
-        jumping to the new lane centre. ``s_hint`` (m on the new lines), when known, saves
-        the global search for the vehicles' positions.
+        jumping to the new lane centre. ``s_hint`` (m on the new lines, within
+        ``HINT_WINDOW_M`` of the truth), when known, saves the global search for the vehicles'
+        positions.
         """
         idx = np.atleast_1d(np.asarray(idx, int))
         self.line[idx] = np.asarray(new_line_ids, int)
         x, y = self.vehicle.x_m[idx], self.vehicle.y_m[idx]
-        s, d = self.lines.project(self.line[idx], x, y, s_hint=s_hint)
+        s, d = self.lines.project(self.line[idx], x, y, s_hint=s_hint, window_m=HINT_WINDOW_M)
         self.s_m[idx], self.d_m[idx] = s, d
         self._assign_paths(idx)
         # the offset to remove, as a function of distance along the new line (so the
@@ -247,11 +282,16 @@ class Fleet:
                "_extra_len", "_speed")
     _LISTS = ("profiles", "keys", "vehicle_params")
 
-    def _refresh(self) -> None:
+    def _refresh(self, keep=None) -> None:
+        """Per-fleet derived state after a membership change; ``keep`` (the rows kept by
+        :meth:`remove`) keeps the vehicles' path assignments instead of looking them up."""
         n = self.n
         pe = self.perception_every
         self._uniform_every = int(pe[0]) if n and np.all(pe == pe[0]) else 0
         self._all = np.arange(n)
+        if keep is not None:
+            self._path_off, self._path_cnt = self._path_off[keep], self._path_cnt[keep]
+            return
         self._path_off = np.zeros(n, int)
         self._path_cnt = np.zeros(n, int)
         self._assign_paths(self._all)
@@ -268,7 +308,7 @@ class Fleet:
         if self.angles is not None:
             self.angles = Angles(**{k: v[keep].copy() for k, v in vars(self.angles).items()})
         self.n = len(keep)
-        self._refresh()
+        self._refresh(keep)
 
     def extend(self, other: "Fleet") -> None:
         """Append the vehicles of ``other`` (same lines and dt, already placed)."""
@@ -337,9 +377,73 @@ class Fleet:
 
     def step(self, speed_mps) -> None:
         """Advance all vehicles by ``dt_s`` at the given speeds (m/s, shape (N,))."""
+        self.advance(speed_mps, 1)
+
+    def advance(self, speed_mps, steps: int) -> None:
+        """Advance all vehicles by ``steps`` steps of ``dt_s`` at speeds held (m/s, shape (N,)):
+        the same as ``steps`` calls of :meth:`step`, in one call of the compiled kernel."""
         v = speed_mps
-        if not (isinstance(v, np.ndarray) and v.shape == (self.n,)):
+        if not (isinstance(v, np.ndarray) and v.shape == (self.n,) and v.dtype == float):
             v = np.broadcast_to(np.asarray(v, float), (self.n,))
+        steps = int(steps)
+        if steps <= 0 or self.n == 0:
+            self.step_count += max(steps, 0)
+            return
+        if self.kernel == "compiled" and self._tracked and self.angles is not None:
+            self._advance_compiled(np.ascontiguousarray(v), steps)
+        else:
+            for _ in range(steps):
+                self._step_numpy(v)
+
+    def _own(self, obj, *names) -> None:
+        """Make the named state arrays of ``obj`` contiguous float arrays of their own (the
+        compiled kernel writes them in place)."""
+        for name in names:
+            a = getattr(obj, name)
+            if not (isinstance(a, np.ndarray) and a.flags.c_contiguous and a.flags.writeable
+                    and a.flags.owndata and a.dtype == float):
+                setattr(obj, name, np.array(a, dtype=float))
+
+    def _advance_compiled(self, v: np.ndarray, steps: int) -> None:
+        from . import kernel
+
+        lines, drv, veh = self.lines, self.driver, self.vehicle
+        if self.angles is not getattr(self, "_ang_view", None):
+            # the angles were set by the numpy code (place, change_line): the kernel's table
+            # takes them over and the Angles fields become views of its columns
+            self._ang = np.column_stack([getattr(self.angles, f) for f in kernel.ANGLE_FIELDS]).astype(float)
+            self._ang_view = Angles(*(self._ang[:, c] for c in range(len(kernel.ANGLE_FIELDS))))
+            self.angles = self._ang_view
+        self._own(self, "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m")
+        self._own(drv, "integral", "delta_f", "noise", "wander_m")
+        self._own(veh, "x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps")
+        self._speed = v
+        wpos, wshort, wextra = drv.white_plan(steps)
+        p = veh._p
+        with _KERNEL_LOCK:      # numba's default thread pool takes one parallel launch at a time
+            kernel.advance(
+                steps, self.step_count, self.dt_s, v, 1.0 / lines.spacing_m,
+                lines.grid_table, lines.edge_table, lines.offset, lines.count, lines.length, lines._inv_ds,
+                lines.spacing_m, lines._cap, _PERCEPTION_U,
+                self.line, self.near_distance, self.far_preview, self.far_anticipation, self._path_lead,
+                self._ff_time, self._ff_gain, self._steer_gain, self.perception_every,
+                np.ascontiguousarray(self.perception_noise_rad, dtype=float), self.inattentive,
+                bool(self.inattentive.any()), bool(self._extra_from.any()),
+                self._path_off, self._path_cnt, self._path_grid, self._path_kappa, self._path_lower,
+                self._path_upper, self._extra_from, self._extra_s0, self._extra_len, FF_SPAN_M,
+                self.s_m, self.d_m, self.e_near, self.e_far, self.feedforward, self.desired_offset_m, self._ang,
+                drv._buf, drv._head, drv.delay_steps, drv._chunk, wpos, wshort, wextra, drv.noise_a, drv.noise_b, drv.wander_a, drv.wander_b,
+                drv.error_clamp, drv._kin_dt, drv._kif_dt, drv._kpn, drv._kpf, drv.integral_limit, drv.max_delta,
+                drv.max_rate, drv.lag_alpha, drv.integral, drv.delta_f, drv.noise, drv.wander_m,
+                veh._Ad, veh._Bd, veh._v_cached, p["mass_kg"], p["yaw_inertia_kgm2"],
+                p["cornering_stiffness_front_npr"], p["cornering_stiffness_rear_npr"],
+                p["kinematic_speed_mps"], p["cg_to_front_m"], p["cg_to_rear_m"],
+                veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps)
+        drv._head = (drv._head + steps) % drv._buf_len
+        self.step_count += steps
+
+    def _step_numpy(self, v: np.ndarray) -> None:
+        """One step with the reference numpy code."""
         self._speed = v
         every = self._uniform_every
         if every:

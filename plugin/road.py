@@ -77,8 +77,9 @@ class RoadLines:
             adjacent lane in the same direction, 0 for a road edge or an opposing lane.
             Preferred paths may cut across a lane line only into such room.
         build : bool
-            Rebuild the lookup arrays now (default). Adding many lines, pass False and call
-            :meth:`build` once after the last: each build concatenates every line.
+            Append the line to the lookup arrays now (default). Adding many lines at once,
+            pass False and call :meth:`build` once after the last: the arrays are then sized
+            exactly, without the spare room of one-at-a-time growth.
         """
         where = name or f"line {len(self._parts)}"
         pts = _clean_polyline(points, where)
@@ -103,7 +104,7 @@ class RoadLines:
         return len(self._parts) - 1
 
     def build(self) -> None:
-        """Rebuild the lookup arrays after lines were added with ``build=False``."""
+        """Append the lines added with ``build=False`` to the lookup arrays."""
         self._build()
 
     def _grid(self, pts: np.ndarray, width: np.ndarray) -> dict:
@@ -139,44 +140,76 @@ class RoadLines:
         return {"s": s, "x": x, "y": y, "h": h, "k": k, "w": w, "length": length,
                 "vertices": pts}
 
-    def _build(self) -> None:
-        parts = self._parts
-        if not parts:
-            self.offset = np.zeros(0, int)
-            self.count = np.zeros(0, int)
-            self.length = np.zeros(0)
-            self.S = self.X = self.Y = self.H = self.K = self.W = np.zeros(0)
-            self._edge_x = self._edge_y = np.zeros(0)
-            return
-        self.count = np.array([len(p["s"]) for p in parts])
-        self.offset = np.concatenate([[0], np.cumsum(self.count)[:-1]])
-        self.length = np.array([p["length"] for p in parts])
-        for key, attr in (("s", "S"), ("x", "X"), ("y", "Y"), ("h", "H"), ("k", "K"), ("w", "W")):
-            whole = np.concatenate([p[key] for p in parts])
-            setattr(self, attr, whole)
-            # each line's grid becomes a view into the whole (one copy of the data, not two)
-            for p, off, cnt in zip(parts, self.offset, self.count):
-                p[key] = whole[off:off + cnt]
-        # per-segment differences (0 after each line's last point), for cheap lookups
-        def fwd(a):
-            d = np.zeros_like(a)
-            d[:-1] = a[1:] - a[:-1]
-            d[self.offset + self.count - 1] = 0.0
-            return d
+    #: columns of :attr:`grid_table`: the grid arrays (line key, attribute) then the derived ones
+    _GRID_KEYS = (("s", "S"), ("x", "X"), ("y", "Y"), ("h", "H"), ("k", "K"), ("w", "W"))
+    _DERIVED = ("DX", "DY", "DH", "DW", "IS", "K2")
 
-        self.DX, self.DY, self.DH, self.DW = fwd(self.X), fwd(self.Y), fwd(self.H), fwd(self.W)
-        ds = fwd(self.S)
-        self.IS = np.where(ds > 0, 1.0 / np.where(ds > 0, ds, 1.0), 0.0)
-        self.K2 = self.K.copy()
-        self.K2[:-1] = self.K[1:]
+    def _build(self) -> None:
+        """Append the lines added since the last build to the lookup arrays.
+
+        Every per-grid-point array of all lines (``S``, ``X``, ..., ``K2``) is one column of
+        :attr:`grid_table`, shape (capacity, 12), so one lookup reads one or two cache lines;
+        the lane edge points are :attr:`edge_table`, shape (3 * capacity, 2): x and y of
+        (right edge, centre, left edge) blocks of ``capacity`` points each. A line already built is never touched again and
+        the buffers grow by doubling, so adding lines one at a time (a SUMO controller meeting
+        new lanes) costs the new lines' length, not the length of all lines. Each line's grid
+        arrays are views into the buffers (one copy of the data). Beyond the points in use the
+        buffers hold zeros that no lookup reaches (indices come from ``offset`` and ``count``).
+        """
+        parts = self._parts
+        done = getattr(self, "_n_built", 0)
+        if done == 0:
+            self._used = self._cap = 0
+        new = parts[done:]
+        self.count = np.array([len(p["s"]) for p in parts], dtype=int)
+        self.offset = np.concatenate([[0], np.cumsum(self.count)[:-1]]).astype(int) if parts else np.zeros(0, int)
+        self.length = np.array([p["length"] for p in parts], dtype=float)
         self._n2 = self.count - 2
         self._inv_ds = 1.0 / self.spacing_m
-        # lane edge points of every grid point, stacked (right edge, centre, left edge): row
-        # block side + 1 of _edge_x/_edge_y holds the points on that side (one gather per search)
-        ox, oy = -0.5 * self.W * np.sin(self.H), 0.5 * self.W * np.cos(self.H)
-        self._edge_x = np.concatenate([self.X - ox, self.X, self.X + ox])
-        self._edge_y = np.concatenate([self.Y - oy, self.Y, self.Y + oy])
-        # keep the search trees of lines that were already there (a line never changes)
+        used = self._used
+        need = used + sum(len(p["s"]) for p in new)
+        rows = len(self._GRID_KEYS) + len(self._DERIVED)
+        if need > self._cap or done == 0:
+            # first build: exactly what is needed (bulk use); later: at least double
+            cap = need if done == 0 else max(need, 2 * self._cap)
+            grid = np.zeros((cap, rows))
+            edge = np.zeros((3 * cap, 2))
+            if used:
+                grid[:used] = self.grid_table[:used]
+                for b in range(3):
+                    edge[b * cap:b * cap + used] = self.edge_table[b * self._cap:b * self._cap + used]
+            self.grid_table, self.edge_table, self._cap = grid, edge, cap
+            names = [a for _, a in self._GRID_KEYS] + list(self._DERIVED)
+            for r, name in enumerate(names):
+                setattr(self, name, grid[:, r])
+            self._edge_x, self._edge_y = edge[:, 0], edge[:, 1]
+            for p, off, cnt in zip(parts[:done], self.offset, self.count):
+                for key, attr in self._GRID_KEYS:
+                    p[key] = getattr(self, attr)[off:off + cnt]
+        cap = self._cap
+        for p, off, cnt in zip(new, self.offset[done:], self.count[done:]):
+            sl = slice(off, off + cnt)
+            for key, attr in self._GRID_KEYS:
+                whole = getattr(self, attr)
+                whole[sl] = p[key]
+                p[key] = whole[sl]
+            # forward differences within the line (0 after its last point)
+            for src, attr in (("x", "DX"), ("y", "DY"), ("h", "DH"), ("w", "DW")):
+                d = getattr(self, attr)
+                d[off:off + cnt - 1] = np.diff(p[src])
+                d[off + cnt - 1] = 0.0
+            ds = np.append(np.diff(p["s"]), 0.0)
+            self.IS[sl] = np.where(ds > 0, 1.0 / np.where(ds > 0, ds, 1.0), 0.0)
+            self.K2[sl] = np.append(p["k"][1:], p["k"][-1:])
+            ox, oy = -0.5 * p["w"] * np.sin(p["h"]), 0.5 * p["w"] * np.cos(p["h"])
+            for col, base, o in ((0, p["x"], ox), (1, p["y"], oy)):
+                e = self.edge_table[:, col]
+                e[off:off + cnt] = base - o
+                e[cap + off:cap + off + cnt] = base
+                e[2 * cap + off:2 * cap + off + cnt] = base + o
+        self._used = need
+        self._n_built = len(parts)
+        # the search trees of lines that were already there are kept (a line never changes)
         old = getattr(self, "_trees", [])
         self._trees = (old + [None] * len(parts))[:len(parts)]
 
@@ -240,8 +273,8 @@ class RoadLines:
     def edge_samples(self, g, side) -> tuple:
         """Lane edge points (x, y) at flat grid indices ``g`` (shape (N, C)) on ``side``
         (shape (N,): +1 left edge, -1 right edge, 0 the centre line)."""
-        k = g + ((np.asarray(side) + 1.0).astype(int) * len(self.X))[:, None]
-        return self._edge_x.take(k), self._edge_y.take(k)
+        k = g + ((np.asarray(side) + 1.0).astype(int) * self._cap)[:, None]
+        return self._edge_x[k], self._edge_y[k]
 
     def heading_at(self, line, s) -> np.ndarray:
         """Heading of the line at arc length s (rad, mathematical convention, unwrapped)."""

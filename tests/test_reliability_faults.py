@@ -195,12 +195,12 @@ def test_insane_state_is_handed_back_at_the_next_step(step):
 
 # ------------------------------------------------------------------------------ removal, teleports
 
-@pytest.mark.xfail(reason="libsumo 1.28 (upstream, not NLK): after vehicle.remove of a vehicle with a "
-                          "subscription, the next simulationStep raises TraCIException 'Vehicle ... is not "
-                          "known' even with no NLK controller at all; with TraCI (a real second client, next "
-                          "test) the removal is handled. Possible workaround in plugin/sumo/controller.py: read "
-                          "egos with getters instead of vehicle subscriptions under libsumo", strict=True)
 def test_ego_removed_without_unsubscribe(caplog):
+    """A script removes an ego (libsumo, no unsubscribe): handed back once, the other drives on.
+
+    libsumo 1.28 raises in the next ``simulationStep`` after a vehicle with a subscription is
+    removed (upstream, also without NLK); the controller reads egos with getters under
+    libsumo, so there is no vehicle subscription to trip over."""
     sim = _highway(egos={"a": "balanced", "b": "cautious"})
     try:
         _add_egos(("a", "b"))

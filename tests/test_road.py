@@ -101,3 +101,38 @@ def test_edge_samples_match_the_edge_formula():
     # mixed sides per row
     ex, ey = lines.edge_samples(g, np.array([1.0, -1.0, 0.0, 1.0]))
     np.testing.assert_allclose(ex[1], lines.X[g[1]] + 0.5 * lines.W[g[1]] * np.sin(lines.H[g[1]]), atol=1e-12)
+
+
+def test_lines_added_one_at_a_time_match_lines_built_at_once():
+    """The incremental build (buffers growing by doubling, built lines untouched) answers
+    every lookup exactly as one build of all lines."""
+    rng = np.random.default_rng(3)
+    polys = []
+    for i in range(9):
+        R = rng.uniform(60.0, 900.0)
+        polys.append((arc_polyline(R, rng.uniform(30.0, 700.0), step_m=rng.uniform(0.5, 3.0),
+                                   left=bool(i % 2), start=tuple(rng.uniform(-500, 500, 2)),
+                                   heading_rad=rng.uniform(-3, 3)), rng.uniform(2.5, 4.5)))
+    one = RoadLines()
+    for pts, w in polys:
+        one.add(pts, w)
+        assert one._cap >= one._used == one.count.sum()
+    bulk = RoadLines()
+    for pts, w in polys:
+        bulk.add(pts, w, build=False)
+    bulk.build()
+    assert one._cap > bulk._cap == bulk._used            # growth left room; bulk is exact
+    line = rng.integers(0, len(polys), 400)
+    s = rng.uniform(-20.0, 1.05, 400) * one.length[line]
+    for a, b in zip(one.frame(line, s), bulk.frame(line, s)):
+        assert_allclose(a, b, rtol=0, atol=0)
+    x, y = one.point_at(line, s, rng.uniform(-2, 2, 400))
+    for a, b in zip(one.project(line, x, y), bulk.project(line, x, y)):
+        assert_allclose(a, b, rtol=0, atol=1e-12)
+    g = one.grid_index(line[:, None], s[:, None] + np.arange(3.0))
+    side = rng.integers(-1, 2, 400).astype(float)
+    for a, b in zip(one.edge_samples(g, side), bulk.edge_samples(bulk.grid_index(line[:, None], s[:, None] + np.arange(3.0)), side)):
+        assert_allclose(a, b, rtol=0, atol=0)
+    for i in range(len(polys)):
+        for k in ("s", "x", "h", "k", "w"):
+            assert_allclose(one.grid(i)[k], bulk.grid(i)[k], rtol=0, atol=0)

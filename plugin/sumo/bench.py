@@ -7,7 +7,8 @@ same seed, same demand, in the same run (libsumo allows one simulation at a time
 closed before the next starts). Figures: wall time per SUMO step, the ratio NLK / SUMO, and
 the cost per vehicle and step (µs), split into SUMO, the adapter (Python loops over SUMO
 getters and setters, chains) and the model core (``Fleet.step``). Then the same through
-TraCI (socket, a ``sumo`` process). Prints figures, no pass/fail; the floors (issue 3) are
+TraCI (socket, a ``sumo`` process). Each case runs SUMO alone and with NLK three times, alternated,
+and reports the median ratio (the machine's load drifts). Prints figures, no pass/fail; the floors (issue 3) are
 for libsumo: ratio <= 1.5 at 0.1 s steps, <= 2.0 at 0.01 s.
 """
 
@@ -112,13 +113,18 @@ def measure(api_name: str = "libsumo", nlk: bool = True, n: int = 200, step_s: f
         api.close()
 
 
-def _pair(api_name, n, step_s, sim_s, out) -> dict:
-    base = measure(api_name, False, n, step_s, sim_s)
-    run = measure(api_name, True, n, step_s, sim_s)
-    ratio = run["wall_s"] / base["wall_s"]
+def _pair(api_name, n, step_s, sim_s, out, repeats: int = 1) -> dict:
+    """``repeats`` runs of SUMO alone and with NLK, alternated (so a change of the machine's
+    load hits both alike); the figures are the medians over the repeats."""
+    pairs = [(measure(api_name, False, n, step_s, sim_s), measure(api_name, True, n, step_s, sim_s))
+             for _ in range(max(int(repeats), 1))]
+    ratios = [run["wall_s"] / base["wall_s"] for base, run in pairs]
+    med = sorted(range(len(pairs)), key=lambda k: ratios[k])[len(pairs) // 2]
+    base, run = pairs[med]
+    ratio = ratios[med]
     vs = max(run["vehicle_steps"], 1)
     plug_us = (run["wall_s"] - base["wall_s"]) / vs * 1e6
-    res = {"api": api_name, "n": n, "step_s": step_s, "sim_s": sim_s, "ratio": ratio,
+    res = {"api": api_name, "n": n, "step_s": step_s, "sim_s": sim_s, "ratio": ratio, "ratios": ratios,
            "sumo_us_per_vehicle_step": base["us_per_vehicle_step"],
            "nlk_us_per_vehicle_step": run["us_per_vehicle_step"],
            "plugin_us_per_vehicle_step": plug_us,
@@ -128,9 +134,10 @@ def _pair(api_name, n, step_s, sim_s, out) -> dict:
            "ms_per_step_nlk": run["wall_s"] / run["steps"] * 1e3,
            "egos": run["egos"], "handbacks": run["handbacks"]}
     floor = FLOORS.get(step_s) if api_name == "libsumo" else None
+    spread = (f" (median of {len(ratios)}: {min(ratios):.2f}-{max(ratios):.2f})" if len(ratios) > 1 else "")
     out(f"  {api_name:7s} step {step_s:<4g} s, {n} vehicles, {sim_s:g} s simulated: "
         f"SUMO {res['ms_per_step_sumo']:7.2f} ms/step, NLK {res['ms_per_step_nlk']:7.2f} ms/step, "
-        f"ratio {ratio:5.2f}" + (f" (floor <= {floor:g})" if floor else ""))
+        f"ratio {ratio:5.2f}{spread}" + (f" (floor <= {floor:g})" if floor else ""))
     out(f"          per vehicle-step: SUMO alone {res['sumo_us_per_vehicle_step']:6.1f} us, with NLK "
         f"{res['nlk_us_per_vehicle_step']:6.1f} us (+{plug_us:5.1f} us: adapter "
         f"{res['adapter_us_per_vehicle_step']:5.1f} us, core {res['core_us_per_vehicle_step']:5.1f} us); "
@@ -147,5 +154,5 @@ def run(quick: bool = False, out=print) -> dict:
         "(same seed and demand)")
     results = {}
     for api_name, step, sim in cases:
-        results[f"{api_name}@{step:g}"] = _pair(api_name, n, step, sim, out)
+        results[f"{api_name}@{step:g}"] = _pair(api_name, n, step, sim, out, repeats=1 if quick else 3)
     return results

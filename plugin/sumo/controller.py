@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import kernel
 from ..fleet import Fleet
 from ..profiles import load_profile
 from ..road import RoadLines
@@ -60,6 +61,8 @@ _LCA_TRACI = 512
 # gap acceptance (times SUMO's secure gap): a lane change starts with 15 % more, and goes on
 # (is not aborted, crosses the lane line) with at least 90 %: SUMO's Krauss follower brakes
 # harder than its comfortable deceleration only below about that at 0.1 s steps
+#: Fractional part of the golden ratio: spreads the egos' glance phases evenly.
+_GOLDEN = 0.6180339887498949
 _START_GAP_FACTOR = 1.15
 #: An ego whose front is further than max(lane width, this) from its lane centre has left it (m).
 LEFT_LANE_MIN_M = 3.0
@@ -145,6 +148,8 @@ class NLKController(_Base):
                  stop_speed_mps: float = 0.5, resume_speed_mps: float = 3.0, recorder=None,
                  dt_s: float = 0.01) -> None:
         self.api = _api_module(api)
+        # libsumo: egos are read with getters; TraCI (and look-alikes): with subscriptions
+        self._getters = getattr(self.api, "__name__", "") == "libsumo"
         self.seed = int(seed)
         self.dt_s = float(dt_s)
         self._profile_cache: dict = {}
@@ -162,14 +167,17 @@ class NLKController(_Base):
         self.intent_hz = float(intent_hz)
         self.accept_headway_s = float(accept_headway_s)
         self._gap_range_m = 200.0
-        self._subs: dict = {}           # this step's subscription results of the egos
+        self._pos_of: dict = {}         # this step's lane position of each ego (m)
+        self._spd_of: dict = {}         # this step's speed of each ego (m/s)
+        self._occupied: dict = {}       # this step's [(id, lane position)] per lane, as asked
         self._vinfo_cache: dict = {}    # id -> (length, minGap, decel), dropped on arrival
         self._watch_every = 1
         if lateral_tolerance_m is None:
             lateral_tolerance_m = 0.0 if getattr(self.api, "__name__", "") == "libsumo" else 0.01
         self.lateral_tolerance_m = float(lateral_tolerance_m)
-        self._intent_every = 1
+        self._intent_rate = 1.0
         self._persist_s = 0.3
+        self._sides: dict = {}
         self.stop_speed = float(stop_speed_mps)
         self.resume_speed = float(resume_speed_mps)
         self.recorder = recorder
@@ -288,7 +296,10 @@ class NLKController(_Base):
             dt = float(self.api.simulation.getDeltaT())
         except Exception:  # pragma: no cover
             dt = 0.1
-        self._intent_every = max(1, int(round(1.0 / (self.intent_hz * dt)))) if self.intent_hz > 0 else 1
+        # glances per SUMO step and vehicle (each vehicle glances whenever its count passes
+        # a whole number: exactly intent_hz on average, also when 1 / (intent_hz dt) is not
+        # a whole number of steps)
+        self._intent_rate = min(self.intent_hz * dt, 1.0) if self.intent_hz > 0 else 1.0
         # gaps of running lane changes are watched at about 10 Hz
         self._watch_every = max(1, int(round(0.1 / dt)))
 
@@ -339,19 +350,49 @@ class NLKController(_Base):
 
     # ------------------------------------------------------------------ reading
     def _read(self, ids):
-        """Lane id, lane position and speed of ``ids`` (subscription results)."""
-        res = self.api.vehicle.getAllSubscriptionResults()
-        self._subs = res
-        rs = [res.get(v) for v in ids]
-        missing = [i for i, r in enumerate(rs) if r is None]
-        if missing:
-            empty = {_VAR_LANE_ID: "", _VAR_LANEPOSITION: 0.0, _VAR_SPEED: 0.0}
-            rs = [empty if r is None else r for r in rs]
-        n = len(rs)
-        lanes = [r[_VAR_LANE_ID] for r in rs]
-        pos = np.fromiter((r[_VAR_LANEPOSITION] for r in rs), float, n)
-        spd = np.fromiter((r[_VAR_SPEED] for r in rs), float, n)
-        return lanes, pos, spd, missing
+        """Lane id, lane position and speed of ``ids``, and the rows of those SUMO no longer
+        knows (removed by another client). Under libsumo each is a getter call (cheaper than a
+        vehicle subscription, which costs SUMO work every step and, in libsumo 1.28, makes the
+        next step raise when another script removes the vehicle); under TraCI one subscription
+        read (a socket round trip per getter would be far dearer)."""
+        self._occupied = {}
+        missing = []
+        if self._getters:
+            V = self.api.vehicle
+            try:
+                lanes = [V.getLaneID(v) for v in ids]
+                pos_l = [V.getLanePosition(v) for v in ids]
+                spd_l = [V.getSpeed(v) for v in ids]
+            except Exception:
+                lanes, pos_l, spd_l = [], [], []
+                for i, v in enumerate(ids):
+                    try:
+                        ln, p, sp = V.getLaneID(v), V.getLanePosition(v), V.getSpeed(v)
+                    except Exception:
+                        ln, p, sp = "", 0.0, 0.0
+                        missing.append(i)
+                    lanes.append(ln)
+                    pos_l.append(p)
+                    spd_l.append(sp)
+        else:
+            res = self.api.vehicle.getAllSubscriptionResults()
+            try:
+                rs = [res[v] for v in ids]
+            except KeyError:
+                rs = [res.get(v) for v in ids]
+                missing = [i for i, r in enumerate(rs) if r is None]
+                empty = {_VAR_LANE_ID: "", _VAR_LANEPOSITION: 0.0, _VAR_SPEED: 0.0}
+                rs = [empty if r is None else r for r in rs]
+            lanes = [r[_VAR_LANE_ID] for r in rs]
+            pos_l = [r[_VAR_LANEPOSITION] for r in rs]
+            spd_l = [r[_VAR_SPEED] for r in rs]
+        # the egos' positions and speeds of this step, for the gap checks (no further call)
+        self._pos_of = dict(zip(ids, pos_l))
+        self._spd_of = dict(zip(ids, spd_l))
+        for i in missing:
+            self._pos_of.pop(ids[i], None)
+            self._spd_of.pop(ids[i], None)
+        return lanes, np.array(pos_l, float), np.array(spd_l, float), missing
 
     def _drop(self, rows, reasons, t, lanes, *arrays):
         """Hand back the egos at ``rows`` (indices into this step's arrays, with one reason
@@ -412,8 +453,7 @@ class NLKController(_Base):
         t0 = self._t_model
         w0 = time.perf_counter()
         if rec is None:
-            for k in range(max(nsub, 0)):
-                fleet.step(v)
+            fleet.advance(v, max(nsub, 0))
         else:
             for k in range(max(nsub, 0)):
                 fleet.step(v)
@@ -464,7 +504,7 @@ class NLKController(_Base):
         # 3) re-anchor the model's longitudinal position to SUMO's
         veh = fleet.vehicle
         fx, fy, _ = model_to_sumo(veh.x_m, veh.y_m, veh.yaw_rad, self._f2cg)
-        s_fm, d_front = lines.project(sline, fx, fy, s_hint=s_sumo, hint_is_close=True)
+        s_fm, d_front = kernel.track(lines, sline, fx, fy, s_sumo)
         shift = s_sumo - s_fm
         jump = ~np.isfinite(shift) | (np.abs(shift) > 5.0)
         if jump.any():
@@ -477,7 +517,7 @@ class NLKController(_Base):
             fleet, veh = self.fleet, self.fleet.vehicle
         # move the model along its line by the shift (mm to cm): a translation along the
         # line's heading and a turn by the line's curvature keep d and the heading error
-        _, _, h, k, _ = lines.frame(fleet.line, fleet.s_m)
+        _, _, h, k, _ = kernel.frame(lines, fleet.line, fleet.s_m)
         veh.x_m = veh.x_m + shift * np.cos(h)
         veh.y_m = veh.y_m + shift * np.sin(h)
         veh.yaw_rad = veh.yaw_rad + k * shift
@@ -574,6 +614,15 @@ class NLKController(_Base):
                 return float(b[1]) - float(pos), int(b[3])
         return np.inf, 0
 
+    def _glance_due(self, step: int) -> np.ndarray:
+        """Which egos read SUMO's lane-change wishes at SUMO step ``step`` (bool, shape (N,)):
+        each at ``intent_hz`` on average, the egos staggered by golden-ratio phases."""
+        r = self._intent_rate
+        if r >= 1.0:
+            return np.ones(self._n, bool)
+        x = step * r + (np.arange(self._n) * _GOLDEN) % 1.0
+        return np.floor(x) > np.floor(x - r)
+
     def _lane_change_intents(self, t: float, lanes, pos) -> list:
         """Start the lane changes SUMO wants (or that were requested); returns the egos handed
         back because there is no room left to change lanes as a person would.
@@ -588,25 +637,27 @@ class NLKController(_Base):
         start_idx, start_chain, start_dur, give_up, why = [], [], [], [], []
         # SUMO's lane-change wishes are read at about intent_hz per vehicle (staggered), as a
         # person glances at the mirrors: reading them every step costs two calls per vehicle
-        every = self._intent_every
-        phase = self.counters["steps"] % every
-        due = np.zeros(self._n, bool)
-        k0 = (every - phase) % every
-        due[k0::every] = True
-        due &= (t >= self._cooldown) & ~self._changing
-        cand = set(np.flatnonzero(due).tolist())
+        due = self._glance_due(self.counters["steps"]) & (t >= self._cooldown) & ~self._changing
+        cand = np.flatnonzero(due).tolist()
         if self._requests:
             pos_of = {v: i for i, v in enumerate(self.ids)}
-            cand |= {pos_of[v] for v in self._requests if v in pos_of and not self._changing[pos_of[v]]}
-        for i in sorted(cand):
-            vid = self.ids[i]
-            want = self._requests.pop(vid, 0) if self._requests else 0
+            cand = sorted(set(cand) | {pos_of[v] for v in self._requests
+                                       if v in pos_of and not self._changing[pos_of[v]]})
+        get_state = V.getLaneChangeState
+        sides, ids, requests, since = self._sides, self.ids, self._requests, self._intent_since
+        due_l = due.tolist()
+        for i in cand:
+            vid = ids[i]
+            want = requests.pop(vid, 0) if requests else 0
             strategic = blocked = False
-            if not want and due[i] and not lanes[i].startswith(":"):
-                for direction, bit in ((1, _LCA_LEFT), (-1, _LCA_RIGHT)):
-                    if self.net.neighbour(lanes[i], direction) is None:
-                        continue        # no lane on that side: nothing to ask (a call saved)
-                    st = V.getLaneChangeState(vid, direction)
+            lane_i = lanes[i]
+            if not want and due_l[i] and lane_i[:1] != ":":
+                dirs = sides.get(lane_i)
+                if dirs is None:        # the sides with a lane (no lane: nothing to ask, a call saved)
+                    dirs = sides[lane_i] = tuple((d, b) for d, b in ((1, _LCA_LEFT), (-1, _LCA_RIGHT))
+                                                 if self.net.neighbour(lane_i, d) is not None)
+                for direction, bit in dirs:
+                    st = get_state(vid, direction)
                     s = st[1] if st[1] & _LCA_TRACI else st[0]
                     if (s & bit) and (s & _LCA_REASONS) and not (s & (_LCA_LEFT + _LCA_RIGHT - bit)):
                         if s & _LCA_BLOCKED:
@@ -617,12 +668,12 @@ class NLKController(_Base):
                         break
                 if want and not strategic:
                     # tactical wishes (speed gain, keep right, cooperation) must persist a moment
-                    if np.isnan(self._intent_since[i]):
-                        self._intent_since[i] = t
-                    if t - self._intent_since[i] < self._persist_s - 1e-9:
+                    if np.isnan(since[i]):
+                        since[i] = t
+                    if t - since[i] < self._persist_s - 1e-9:
                         want = 0
                 elif not want:
-                    self._intent_since[i] = np.nan
+                    since[i] = np.nan
             dur = self.lane_change_s
             if strategic or blocked:
                 rem, n = self._room_to_change(vid, lanes[i], pos[i])
@@ -667,9 +718,12 @@ class NLKController(_Base):
             self._urgent[i] = strategic
         if start_idx:
             idx = np.array(start_idx)
-            for i, ch, dur in zip(start_idx, start_chain, start_dur):
+            hint = fleet.s_m[idx].copy()    # base + s is the same on parallel lanes
+            for k, (i, ch, dur) in enumerate(zip(start_idx, start_chain, start_dur)):
                 old = self._chain[i]
-                self._base[i] += old.starts[old.pos.get(lanes[i], self._j[i])]
+                moved = old.starts[old.pos.get(lanes[i], self._j[i])]
+                self._base[i] += moved
+                hint[k] -= moved
                 self._chain[i] = ch
                 self._j[i] = 0
                 self._sync_j(i)
@@ -681,7 +735,7 @@ class NLKController(_Base):
             lines_new = np.array([c.line for c in start_chain])
             for d in np.unique(durs):      # Fleet.change_line takes one duration per call
                 m = durs == d
-                fleet.change_line(idx[m], lines_new[m], float(d))
+                fleet.change_line(idx[m], lines_new[m], float(d), s_hint=hint[m])
             self.counters["lane_changes"] += len(start_idx)
         if give_up:
             self._handback(give_up, why, t)
@@ -709,40 +763,56 @@ class NLKController(_Base):
         V, L, net = self.api.vehicle, self.api.lane, self.net
         vid = self.ids[i]
         rng = self._gap_range_m
-        subs = self._subs
+        pos_of = self._pos_of
 
-        def lane_pos(nid):      # egos' positions come with their subscriptions (no call)
-            r = subs.get(nid)
-            return float(r[_VAR_LANEPOSITION]) if r is not None else float(V.getLanePosition(nid))
+        def lane_pos(nid):      # egos' positions were read this step (no call)
+            x = pos_of.get(nid)
+            return float(x) if x is not None else float(V.getLanePosition(nid))
 
-        def on(lane_id, off):
-            return [(nid, off + lane_pos(nid)) for nid in L.getLastStepVehicleIDs(lane_id)]
+        occupied = self._occupied      # this step's vehicles and positions per lane
+
+        def on(lane_id):
+            here = occupied.get(lane_id)
+            if here is None:
+                here = occupied[lane_id] = [(nid, lane_pos(nid)) for nid in L.getLastStepVehicleIDs(lane_id)]
+            return here
 
         try:
             p = lane_pos(vid)
-            cands = on(target, 0.0)
+            groups = [(on(target), 0.0)]                # (vehicles, offset of their lane's start)
             tl = net.lane(target)
             if p + rng > tl.length:                     # the lanes after it
                 for to, via in tl.links:
                     off = tl.length
                     if via:
-                        cands += on(via, off)
+                        groups.append((on(via), off))
                         off += net.lane(via).length
-                    cands += on(to, off)
+                    groups.append((on(to), off))
             if p - rng < 0.0:                           # and before it
                 for ln, end in net.behind(target, rng):
-                    cands += on(ln, end - net.lane(ln).length)
+                    groups.append((on(ln), end - net.lane(ln).length))
             # egos steering onto the same lane from its other side (or from ours) are counted
-            # as if there already
-            edge = tl.edge
-            for k in np.flatnonzero(self._changing).tolist():
-                if k != i and self._schain[k] is not self._chain[k] and \
-                        net.neighbour(self._slane[k], int(self._lc_dir[k])) == target and \
-                        net.lane(self._slane[k]).edge == edge:
-                    cands.append((self.ids[k], lane_pos(self.ids[k])))
-            # the gap ahead and the gap behind: the nearest leader and follower within range
-            lead = min(((x, nid) for nid, x in cands if nid != vid and p <= x <= p + rng), default=None)
-            back = max(((x, nid) for nid, x in cands if nid != vid and p - rng <= x < p), default=None)
+            # as if there already (a neighbour lane is on the same edge, so ``== target`` also
+            # checks the edge)
+            slane, ldir, sch, chn, nb = self._slane, self._lc_dir, self._schain, self._chain, net.neighbour
+            crossing = [(self.ids[k], lane_pos(self.ids[k])) for k in np.flatnonzero(self._changing).tolist()
+                        if k != i and sch[k] is not chn[k] and nb(slane[k], int(ldir[k])) == target]
+            if crossing:
+                groups.append((crossing, 0.0))
+            # the gap ahead and the gap behind: the nearest (position, id) ahead and behind
+            # within range
+            lead = back = None
+            hi, lo = p + rng, p - rng
+            for here, off in groups:
+                for nid, x in here:
+                    x += off
+                    if nid == vid:
+                        continue
+                    if p <= x <= hi:
+                        if lead is None or (x, nid) < lead:
+                            lead = (x, nid)
+                    elif lo <= x < p and (back is None or (x, nid) > back):
+                        back = (x, nid)
             ve = float(self.speed_mps[i])
             hw, tc = self.accept_headway_s, max(float(t_cross_s), 0.0)
 
@@ -763,8 +833,8 @@ class NLKController(_Base):
         return ""
 
     def _speed_of(self, vid: str) -> float:
-        r = self._subs.get(vid)
-        return float(r[_VAR_SPEED]) if r is not None else float(self.api.vehicle.getSpeed(vid))
+        x = self._spd_of.get(vid)
+        return float(x) if x is not None else float(self.api.vehicle.getSpeed(vid))
 
     def _vinfo(self, vid: str) -> tuple:
         """(length, minGap, decel) of a vehicle, cached until it arrives (each is a round trip
@@ -792,10 +862,13 @@ class NLKController(_Base):
     def _abort_lane_changes(self, idx, t: float) -> None:
         """Steer egos ``idx`` (lane change started, lane line not crossed) back to their SUMO lane."""
         idx = [int(i) for i in idx]
-        for i in idx:
+        hint = self.fleet.s_m[idx].copy()
+        for k, i in enumerate(idx):
             ch, sch = self._chain[i], self._schain[i]
             # keep the distance along the route: base + s is the same on parallel lanes
-            self._base[i] += ch.starts[min(self._j[i], len(ch.starts) - 1)] - sch.starts[self._sj[i]]
+            moved = ch.starts[min(self._j[i], len(ch.starts) - 1)] - sch.starts[self._sj[i]]
+            self._base[i] += moved
+            hint[k] -= moved
             self._chain[i] = sch
             self._j[i] = self._sj[i]
             self._sync_j(i)
@@ -803,7 +876,8 @@ class NLKController(_Base):
             self._cooldown[i] = t + 3.0
             self._intent_since[i] = np.nan
             self.events.append(Event(t, self.ids[i], "lane_change", "aborted (the gap on the target lane closed)"))
-        self.fleet.change_line(np.array(idx), np.array([self._schain[i].line for i in idx]), self.min_lane_change_s)
+        self.fleet.change_line(np.array(idx), np.array([self._schain[i].line for i in idx]), self.min_lane_change_s,
+                               s_hint=hint)
         self.counters["lane_changes_aborted"] += len(idx)
 
     def _sumo_lane_change(self, i: int, lane_id: str, t: float) -> bool:
@@ -845,7 +919,7 @@ class NLKController(_Base):
         if d_front is None or chg.size:
             fx, fy, _ = model_to_sumo(veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx], self._f2cg[idx])
         if d_front is None:
-            s_f, d_f = lines.project(self._sline[idx], fx, fy, s_hint=s_hint, hint_is_close=True)
+            s_f, d_f = kernel.track(lines, self._sline[idx], fx, fy, s_hint)
         else:
             s_f, d_f = s_hint.copy(), d_front.copy()
         if chg.size:
@@ -854,8 +928,7 @@ class NLKController(_Base):
             if kk.size:
                 # the front's offset to the target lane: switch SUMO's lane once it is the nearer
                 ii = idx[kk]
-                st, dt_ = lines.project(fleet.line[ii], fx[kk], fy[kk], s_hint=fleet.s_m[ii] + self._f2cg[ii],
-                                        hint_is_close=True)
+                st, dt_ = kernel.track(lines, fleet.line[ii], fx[kk], fy[kk], fleet.s_m[ii] + self._f2cg[ii])
                 cross = np.flatnonzero(np.abs(dt_) < np.abs(d_f[kk])).tolist()
                 # the gaps once more, for all before any moveTo (a moved vehicle is not in a
                 # consistent state for its neighbours' queries until the next SUMO step)
@@ -889,7 +962,7 @@ class NLKController(_Base):
                 self._cooldown[done] = t + np.where(self._urgent[done], 0.5, 2.0)
         # a front more than a lane width (at least 3 m) from its lane's centre has left the lane
         # (a turn or kink sharper than the driver can take at SUMO's speed): SUMO takes over
-        width = lines.frame(self._sline[idx], s_f)[4]
+        width = kernel.frame(lines, self._sline[idx], s_f)[4]
         lim = np.minimum(np.maximum(width, LEFT_LANE_MIN_M), 10.0)
         ok = np.isfinite(d_f) & (np.abs(d_f) < lim)
         if not ok.all():
@@ -899,7 +972,9 @@ class NLKController(_Base):
             self._handback(list(idx[bad]), why, t)
             return
         # on junction lanes with foes the body is kept inside the lane (SUMO's conflict model)
-        on_junction = [k for k, i in enumerate(idx.tolist()) if self._slane[i][:1] == ":"]
+        slane = self._slane
+        on_junction = ([k for k, ln in enumerate(slane) if ln[:1] == ":"] if len(idx) == self._n else
+                       [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"])
         if on_junction:
             net, vps = self.net, self.fleet.vehicle_params
             for k in on_junction:
@@ -965,7 +1040,8 @@ class NLKController(_Base):
             if self._lcmode.get(vid) is None:
                 self._lcmode[vid] = V.getLaneChangeMode(vid)
             V.setLaneChangeMode(vid, 0)
-            V.subscribe(vid, [_VAR_LANE_ID, _VAR_LANEPOSITION, _VAR_SPEED])
+            if not self._getters:
+                V.subscribe(vid, [_VAR_LANE_ID, _VAR_LANEPOSITION, _VAR_SPEED])
         if not ok_ids:
             return
         if self._t_model is None:
@@ -1036,7 +1112,8 @@ class NLKController(_Base):
             prof = self.fleet.profiles[i]
             self._handed_set(vid, prof, why, t)
             try:
-                V.unsubscribe(vid)
+                if not self._getters:
+                    V.unsubscribe(vid)
                 mode = self._lcmode.get(vid)
                 if mode is not None:
                     V.setLaneChangeMode(vid, mode)

@@ -1,0 +1,445 @@
+"""The compiled closed-loop step: perception, driver and vehicle of every vehicle, fused.
+
+:meth:`nlk.plugin.fleet.Fleet.step` in numpy costs ~150 array operations per 100 Hz step
+whatever the number of vehicles; at the few hundred vehicles of a SUMO scenario that
+per-operation overhead, not arithmetic, is the cost (~1 µs per vehicle and step). This
+module runs the same arithmetic as one compiled loop per vehicle (numba), ``nsub`` steps at
+a time, operation by operation in the order of the numpy code so both give the same
+numbers (cross-checked in ``tests/test_kernel.py``). The numpy code stays the reference
+(``Fleet(kernel="numpy")``): it is what the docstrings describe and what the kernel is
+tested against.
+
+Nothing is compiled at import; the first call compiles (a few seconds) and caches the
+machine code next to this file (``cache=True``) or in ``NUMBA_CACHE_DIR``.
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .perception import CURVATURE_FADE, STRAIGHT_CURVATURE, TANGENT_MAX_PREVIEW_S, TANGENT_MIN_DISTANCE_M, _COARSE
+from .road import TRACK_TOLERANCE_M
+
+# columns of RoadLines.grid_table: S X Y H K W DX DY DH DW IS K2
+_S, _X, _Y, _H, _K, _W, _DX, _DY, _DH, _DW, _IS, _K2 = range(12)
+#: angles columns (the fields of perception.Angles, in order)
+ANGLE_FIELDS = ("s_m", "d_m", "dpsi_rad", "kappa", "near_rad", "far_rad", "near_lin_rad", "far_lin_rad",
+                "far_distance_m", "tangent_weight", "side", "far_s_m", "near_x_m", "near_y_m", "far_x_m",
+                "far_y_m", "ref_x_m", "ref_y_m", "ref_heading_rad")
+_PI = math.pi
+
+
+@njit(cache=True, inline="always")
+def _wrap(a):
+    return (a + _PI) % (2.0 * _PI) - _PI
+
+
+@njit(cache=True, inline="always")
+def _sign(a):
+    if a > 0.0:
+        return 1.0
+    if a < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit(cache=True)
+def _frame(G, off, n2, length, inv_ds, line, s):
+    """RoadLines.frame for one (line, s): x, y, heading, curvature, width."""
+    L = length[line]
+    sc = min(max(s, 0.0), L)
+    extra = s - sc
+    i = min(int(sc * inv_ds), n2[line])
+    g = off[line] + i
+    f = min((sc - G[g, _S]) * G[g, _IS], 1.0)
+    h = G[g, _H] + f * G[g, _DH]
+    x = G[g, _X] + f * G[g, _DX]
+    y = G[g, _Y] + f * G[g, _DY]
+    if extra != 0.0:        # beyond an end: straight on (inside, extra * cos(h) adds 0)
+        x += extra * math.cos(h)
+        y += extra * math.sin(h)
+    k = (G[g, _K] if f < 0.5 else G[g, _K2]) * (1.0 if extra == 0.0 else 0.0)
+    w = G[g, _W] + f * G[g, _DW]
+    return x, y, h, k, w
+
+
+@njit(cache=True)
+def _window_search(G, off, cnt, length, ds, line, x, y, s_hint, window_m):
+    """RoadLines._window_search for one point."""
+    w = int(math.ceil(window_m / ds))
+    n = cnt[line]
+    i0 = min(max(int(math.floor(min(max(s_hint, 0.0), length[line]) / ds)), 0), n - 2)
+    best, gj, tj = np.inf, 0, 0.0
+    for c in range(-w, w + 1):
+        cand = min(max(i0 + c, 0), n - 2)
+        g = off[line] + cand
+        ax, ay = G[g, _X], G[g, _Y]
+        ex, ey = G[g + 1, _X] - ax, G[g + 1, _Y] - ay
+        seg2 = ex * ex + ey * ey
+        px, py = x - ax, y - ay
+        t = (px * ex + py * ey) / seg2
+        first = cand == 0
+        last = cand == n - 2
+        t = min(t, 1.0) if first else max(t, 0.0)
+        if last:
+            t = max(t, 0.0)
+        if not first and not last:
+            t = min(max(t, 0.0), 1.0)
+        dx, dy = px - t * ex, py - t * ey
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best, gj, tj = d2, g, t
+    return G[gj, _S] + tj * (G[gj + 1, _S] - G[gj, _S])
+
+
+@njit(cache=True)
+def _project_tracked(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s0):
+    """RoadLines.project(..., hint_is_close=True) for one point: (s, d)."""
+    px, py, h, k, _ = _frame(G, off, n2, length, inv_ds, line, s0)
+    c, sn = math.cos(h), math.sin(h)
+    rx, ry = x - px, y - py
+    d = ry * c - rx * sn
+    along = rx * c + ry * sn
+    s = s0 + along / max(1.0 - k * d, 0.2)
+    if abs(along) > TRACK_TOLERANCE_M:
+        s = _window_search(G, off, cnt, length, ds, line, x, y, s0, 8.0)
+        for it in range(3):
+            px, py, h, k, _ = _frame(G, off, n2, length, inv_ds, line, s)
+            c, sn = math.cos(h), math.sin(h)
+            rx, ry = x - px, y - py
+            d = ry * c - rx * sn
+            if it == 2:
+                break
+            along = rx * c + ry * sn
+            s = s + along / max(1.0 - k * d, 0.2)
+    return s, d
+
+
+@njit(cache=True)
+def _path_index(s, spacing_inv, p_off, p_cnt):
+    j = int(np.rint(s * spacing_inv))
+    return p_off + min(max(j, 0), p_cnt - 1)
+
+
+@njit(cache=True, inline="always")
+def _smootherstep(t):
+    t = min(max(t, 0.0), 1.0)
+    return t * t * t * (t * (6.0 * t - 15.0) + 10.0)
+
+
+@njit(cache=True)
+def _extra(s, e_from, e_s0, e_len):
+    u = (s - e_s0) / e_len
+    return e_from * (1.0 - _smootherstep(u))
+
+
+@njit(cache=True)
+def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
+                  line, x, y, yaw, s_hint, Dn, Tp, ang, gs, scratch):
+    """perception.perceive for vehicle i; writes row i of ``ang`` (columns ANGLE_FIELDS).
+    ``gs`` (int, 4) and ``scratch`` (4, 4) are work space."""
+    ln = line[i]
+    s, d = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, ln, x, y, s_hint)
+    dmin = TANGENT_MIN_DISTANCE_M
+    dmax = max(TANGENT_MAX_PREVIEW_S * v, dmin + 10.0)
+    dvp = max(Tp * v, dmin)
+    qx0, qy0, h, kap, _ = _frame(G, off, n2, length, inv_ds, ln, s)
+    qx1, qy1, _, _, _ = _frame(G, off, n2, length, inv_ds, ln, s + Dn)
+    qx2, qy2, _, qk2, _ = _frame(G, off, n2, length, inv_ds, ln, s + dvp)
+    _, _, qh3, _, _ = _frame(G, off, n2, length, inv_ds, ln, s + dmin)
+    _, _, qh4, _, _ = _frame(G, off, n2, length, inv_ds, ln, s + dmax)
+    dpsi = _wrap(yaw - h)
+    cyaw, syaw = math.cos(yaw), math.sin(yaw)
+    dx, dy = qx1 - x, qy1 - y
+    near = math.atan2(dy * cyaw - dx * syaw, dx * cyaw + dy * syaw)
+    near_lin = -d / Dn - dpsi + kap * Dn / 2.0
+    dx, dy = qx2 - x, qy2 - y
+    v_bear = math.atan2(dy * cyaw - dx * syaw, dx * cyaw + dy * syaw)
+    v_range = math.hypot(dx, dy)
+    v_s = s + dvp
+    far_lin_v = -d / dvp - dpsi + qk2 * dvp / 2.0
+    kmean = (qh4 - qh3) / (dmax - dmin)
+    side = _sign(kmean) if abs(kmean) > STRAIGHT_CURVATURE else 0.0
+    # the tangent-point search along the inner edge: the extreme bearing of the edge
+    # samples; while every sample is ahead the bearing is monotonic in left / fwd, so no
+    # arctangent per sample (as in the numpy code)
+    nc = U.shape[0]
+    base = off[ln]
+    last = cnt[ln] - 1
+    block = int(side + 1.0) * cap
+    inv = 1.0 / ds
+    jbest, best, ahead = 0, np.inf, True
+    for j in range(nc):
+        g = base + min(max(int(np.rint((s + (dmin + (dmax - dmin) * U[j])) * inv)), 0), last)
+        ddx, ddy = E[g + block, 0] - x, E[g + block, 1] - y
+        fw = ddx * cyaw + ddy * syaw
+        if not fw > 0.0:
+            ahead = False
+            break
+        val = side * ((ddy * cyaw - ddx * syaw) / fw)
+        if val < best:
+            best, jbest = val, j
+    if not ahead:       # a sample beside or behind (a hairpin): compare bearings
+        jbest, best = 0, np.inf
+        for j in range(nc):
+            g = base + min(max(int(np.rint((s + (dmin + (dmax - dmin) * U[j])) * inv)), 0), last)
+            ddx, ddy = E[g + block, 0] - x, E[g + block, 1] - y
+            val = side * math.atan2(ddy * cyaw - ddx * syaw, ddx * cyaw + ddy * syaw)
+            if val < best:
+                best, jbest = val, j
+    jc = min(max(jbest, 1), nc - 2)
+    for m in range(4):      # the samples jc - 1 .. jc + 1 (and jc + 2, unused) again
+        jj = min(jc - 1 + m, nc - 1)
+        g = base + min(max(int(np.rint((s + (dmin + (dmax - dmin) * U[jj])) * inv)), 0), last)
+        gs[m] = g
+        scratch[2, m], scratch[3, m] = E[g + block, 0], E[g + block, 1]
+        ddx, ddy = scratch[2, m] - x, scratch[3, m] - y
+        scratch[0, m] = ddx * cyaw + ddy * syaw
+        scratch[1, m] = ddy * cyaw - ddx * syaw
+    fw, lf, exs, eys = scratch[0], scratch[1], scratch[2], scratch[3]
+    b0 = math.atan2(lf[0], fw[0])
+    b1 = math.atan2(lf[1], fw[1])
+    b2 = math.atan2(lf[2], fw[2])
+    tang0 = math.sin(G[gs[0], _H] - yaw - b0)
+    tang1 = math.sin(G[gs[1], _H] - yaw - b1)
+    tang2 = math.sin(G[gs[2], _H] - yaw - b2)
+    y0, y1, y2 = side * b0, side * b1, side * b2
+    denom = y0 - 2.0 * y1 + y2
+    delta = 0.5 * (y0 - y2) / denom if abs(denom) > 1e-15 else 0.0
+    delta = min(max(delta, -1.0), 1.0)
+    first = tang0 * tang1 <= 0.0
+    fa = tang0 if first else tang1
+    fb = tang1 if first else tang2
+    a = 0 if first else 1      # index into the samples jc - 1 .. jc + 1
+    den = fa - fb
+    u = fa / (1.0 if den == 0 else den) if abs(den) > 1e-15 else 0.5
+    u = min(max(u, 0.0), 1.0)
+    da, db = G[gs[a], _S] - s, G[gs[a + 1], _S] - s
+    t_dist = da + u * (db - da)
+    ra = math.hypot(exs[a] - x, eys[a] - y)
+    rb = math.hypot(exs[a + 1] - x, eys[a + 1] - y)
+    t_range = ra + u * (rb - ra)
+    t_s = s + t_dist
+    k_t = G[gs[1], _K]
+    t_x = exs[a] + u * (exs[a + 1] - exs[a])
+    t_y = eys[a] + u * (eys[a + 1] - eys[a])
+    if side != 0:
+        uu = min(max((abs(kmean) - STRAIGHT_CURVATURE) / CURVATURE_FADE, 0.0), 1.0)
+        wt = uu * uu * (3.0 - 2.0 * uu)
+    else:
+        wt = 0.0
+    fx = wt * t_x + (1.0 - wt) * qx2
+    fy = wt * t_y + (1.0 - wt) * qy2
+    t_bear = side * (y1 - 0.25 * (y0 - y2) * delta) if side != 0 else v_bear
+    far = wt * t_bear + (1.0 - wt) * v_bear
+    far_dist = wt * t_range + (1.0 - wt) * v_range
+    far_s = wt * t_s + (1.0 - wt) * v_s
+    ak = abs(k_t)
+    far_lin_t = side * t_range * ak / (1.0 - side * d * ak) - dpsi
+    far_lin = wt * far_lin_t + (1.0 - wt) * far_lin_v
+    row = ang[i]
+    row[0], row[1], row[2], row[3] = s, d, dpsi, kap
+    row[4], row[5], row[6], row[7] = near, far, near_lin, far_lin
+    row[8], row[9], row[10], row[11] = far_dist, wt, side, far_s
+    row[12], row[13], row[14], row[15] = qx1, qy1, fx, fy
+    row[16], row[17], row[18] = qx0, qy0, h
+
+
+@njit(cache=True)
+def _expm1_over(z):
+    """(e^z - 1) / z for complex z (1 + z/2 near 0), as vehicle.discretize_zoh_2x2's E."""
+    if abs(z) < 1e-12:
+        return 1.0 + 0.5 * z
+    if abs(z) < 1e-3:       # series: e^z - 1 loses digits to cancellation here
+        return 1.0 + z * (0.5 + z * (1.0 / 6.0 + z * (1.0 / 24.0 + z / 120.0)))
+    return (cmath.exp(z) - 1.0) / z
+
+
+@njit(cache=True)
+def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
+    """vehicle.lateral_matrices + discretize_zoh_2x2 for vehicle i at speed v: writes Ad[i], Bd[i]."""
+    m_, J = mass[i], inertia[i]
+    a, b, c_f, c_r = lf[i], lr[i], cf[i], cr[i]
+    A00 = -(c_f + c_r) / (m_ * v)
+    A01 = -1.0 + (c_r * b - c_f * a) / (m_ * v * v)
+    A10 = (c_r * b - c_f * a) / J
+    A11 = -(c_r * b * b + c_f * a * a) / (J * v)
+    B0 = c_f / (m_ * v)
+    B1 = c_f * a / J
+    M00, M01, M10, M11 = A00 * dt, A01 * dt, A10 * dt, A11 * dt
+    m = 0.5 * (M00 + M11)
+    det = M00 * M11 - M01 * M10
+    q = cmath.sqrt(complex(m * m - det))
+    small = abs(q) < 1e-7
+    ch = cmath.cosh(q)
+    sh = 1.0 + q * q / 6.0 if small else cmath.sinh(q) / q
+    Ep, Em = _expm1_over(m + q), _expm1_over(m - q)
+    C = 0.5 * (Ep + Em)
+    if small:
+        S = 0.5 + m / 3.0 if abs(m) < 1e-5 else (m * math.exp(m) - math.expm1(m)) / (m * m)
+    else:
+        S = ((Ep - Em) / (2.0 * q)).real
+    em = math.exp(m)
+    N00, N11 = M00 - m, M11 - m
+    chr_, shr, Cr = ch.real, sh.real, C.real
+    Ad[i, 0, 0] = em * (chr_ + shr * N00)
+    Ad[i, 0, 1] = em * (shr * M01)
+    Ad[i, 1, 0] = em * (shr * M10)
+    Ad[i, 1, 1] = em * (chr_ + shr * N11)
+    Bd[i, 0] = dt * ((Cr + S * N00) * B0 + S * M01 * B1)
+    Bd[i, 1] = dt * (S * M10 * B0 + (Cr + S * N11) * B1)
+
+
+@njit(cache=True, parallel=True)
+def advance(nsub, step_count, dt, v, spacing_inv,
+            G, E, off, cnt, length, inv_ds, ds, cap, U,
+            line, near_distance, far_preview, far_anticipation, path_lead, ff_time, ff_gain, steer_gain,
+            perception_every, perception_noise, inattentive, any_hold, any_extra,
+            p_off, p_cnt, path_grid, path_kappa, path_lower, path_upper, e_from, e_s0, e_len, ff_span,
+            s_m, d_m, e_near, e_far, feedforward, desired_offset, ang,
+            buf, head, delay_steps, chunk, chunk_pos, short, extra, noise_a, noise_b, wander_a, wander_b, error_clamp, kin_dt, kif_dt,
+            kpn, kpf, integral_limit, max_delta, max_rate, lag_alpha, integral, delta_f, noise, wander,
+            Ad, Bd, v_cached, mass, inertia, cf, cr, kin_speed, lf_m, lr_m,
+            x_m, y_m, yaw_rad, beta_rad, yaw_rate):
+    """``nsub`` closed-loop steps of every vehicle (Fleet.step ``nsub`` times at speeds ``v``);
+    every state array is updated in place. The vehicles are independent and shared among
+    numba's threads (``numba.set_num_threads``): the same numbers with any number of threads."""
+    n2 = cnt - 2
+    blen = buf.shape[1]
+    for i in prange(s_m.shape[0]):
+        gs = np.empty(4, np.int64)
+        scratch = np.empty((4, 4))
+        vi = v[i]
+        vk = max(vi, kin_speed[i])
+        if vk != v_cached[i]:       # the exact ZOH of the lateral model at this speed
+            zoh_one(i, mass, inertia, lf_m, lr_m, cf, cr, vk, dt, Ad, Bd)
+            v_cached[i] = vk
+        for k in range(nsub):
+            # perception, at its own rate
+            if (step_count + k) % perception_every[i] == 0:
+                _perceive_one(i, vi, G, E, off, cnt, n2, length, inv_ds, ds, cap, U, line,
+                              x_m[i], y_m[i], yaw_rad[i], s_m[i], near_distance[i], far_preview[i], ang, gs, scratch)
+                a = ang[i]
+                s, d = a[0], a[1]
+                s_m[i], d_m[i] = s, d
+                Dn = near_distance[i]
+                lead = path_lead[i] * vi
+                s_here = s + lead
+                s_near = s + lead + Dn
+                wnd = wander[i]
+                po, pc = p_off[i], p_cnt[i]
+                j = _path_index(s_here, spacing_inv, po, pc)
+                d_here = min(max(path_grid[j] + wnd, path_lower[j]), path_upper[j])
+                j = _path_index(s_near, spacing_inv, po, pc)
+                d_near = min(max(path_grid[j] + wnd, path_lower[j]), path_upper[j])
+                if any_extra:
+                    d_here = d_here + _extra(s_here, e_from[i], e_s0[i], e_len[i])
+                    d_near = d_near + _extra(s_near, e_from[i], e_s0[i], e_len[i])
+                h = a[18]
+                yaw_p = h + math.atan2(d_near - d_here, Dn)
+                px = a[16] - d_here * math.sin(h)
+                py = a[17] + d_here * math.cos(h)
+                near_p = _wrap(math.atan2(a[13] - py, a[12] - px) - yaw_p)
+                far_p = _wrap(math.atan2(a[15] - py, a[14] - px) - yaw_p)
+                desired_offset[i] = d_here
+                s_ff = s + ff_time[i] * vi
+                kp = path_kappa[_path_index(s_ff, spacing_inv, po, pc)]
+                if any_extra:
+                    h2 = ff_span
+                    kp = kp + (_extra(s_ff + h2, e_from[i], e_s0[i], e_len[i])
+                               - 2.0 * _extra(s_ff, e_from[i], e_s0[i], e_len[i])
+                               + _extra(s_ff - h2, e_from[i], e_s0[i], e_len[i])) / (h2 * h2)
+                feedforward[i] = ff_gain[i] * (steer_gain[i, 0] + steer_gain[i, 1] * vi * vi) * kp
+                e_near[i] = a[4] + perception_noise[i, 0] - near_p
+                e_far[i] = a[5] + perception_noise[i, 1] - (1.0 - far_anticipation[i]) * far_p
+            # driver
+            hk = (head + k) % blen
+            buf[i, hk, 0] = e_near[i]
+            buf[i, hk, 1] = e_far[i]
+            buf[i, hk, 2] = feedforward[i]
+            dk = (hk - delay_steps[i]) % blen
+            en, ef, ff = buf[i, dk, 0], buf[i, dk, 1], buf[i, dk, 2]
+            r = short[i]
+            if r < 0:
+                w0, w1 = chunk[i, chunk_pos[i] + k, 0], chunk[i, chunk_pos[i] + k, 1]
+            else:
+                w0, w1 = extra[r, k, 0], extra[r, k, 1]
+            noise[i] = noise_a[i] * noise[i] + noise_b[i] * w0
+            wander[i] = wander_a[i] * wander[i] + wander_b[i] * w1
+            c = error_clamp[i]
+            di = kin_dt[i] * min(max(en, -c), c) + kif_dt[i] * min(max(ef, -c), c)
+            integral_before = integral[i]
+            dl = delta_f[i]
+            if abs(dl) >= max_delta[i] and _sign(di) == _sign(dl):
+                di = 0.0
+            lim = integral_limit[i]
+            integral[i] = min(max(integral[i] + di, -lim), lim)
+            u = kpn[i] * en + kpf[i] * ef + integral[i] + ff + noise[i]
+            rate = max_rate[i]
+            stp = min(max(lag_alpha[i] * (u - dl), -rate), rate)
+            new = min(max(dl + stp, -max_delta[i]), max_delta[i])
+            if any_hold and inattentive[i]:
+                new = dl
+                integral[i] = integral_before
+            delta_f[i] = new
+            # vehicle
+            b0, r0 = beta_rad[i], yaw_rate[i]
+            b1 = Ad[i, 0, 0] * b0 + Ad[i, 0, 1] * r0 + Bd[i, 0] * new
+            r1 = Ad[i, 1, 0] * b0 + Ad[i, 1, 1] * r0 + Bd[i, 1] * new
+            if vi < kin_speed[i]:
+                L = lf_m[i] + lr_m[i]
+                t = math.tan(new)
+                b1 = math.atan(lr_m[i] / L * t)
+                r1 = vi * t / L
+            yaw_mid = yaw_rad[i] + 0.25 * dt * (r0 + r1)
+            course = yaw_mid + 0.5 * (b0 + b1)
+            x_m[i] = x_m[i] + vi * dt * math.cos(course)
+            y_m[i] = y_m[i] + vi * dt * math.sin(course)
+            yaw_rad[i] = yaw_rad[i] + 0.5 * dt * (r0 + r1)
+            beta_rad[i] = b1
+            yaw_rate[i] = r1
+            s_m[i] = s_m[i] + vi * dt
+
+
+@njit(cache=True)
+def _frame_many(G, off, n2, length, inv_ds, line, s, out):
+    for i in range(s.shape[0]):
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = _frame(G, off, n2, length, inv_ds, line[i], s[i])
+
+
+@njit(cache=True)
+def _track_many(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s_hint, out):
+    for i in range(x.shape[0]):
+        out[0, i], out[1, i] = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, line[i], x[i], y[i], s_hint[i])
+
+
+def _ints(a, n):
+    a = np.asarray(a)
+    return np.ascontiguousarray(np.broadcast_to(a, (n,)), dtype=np.int64)
+
+
+def _floats(a, n):
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), (n,)))
+
+
+def frame(lines, line, s):
+    """``lines.frame(line, s)`` (x, y, heading, curvature, width) for 1-D arrays, compiled."""
+    s = np.ascontiguousarray(s, dtype=float)
+    n = s.shape[0]
+    out = np.empty((5, n))
+    _frame_many(lines.grid_table, lines.offset, lines._n2, lines.length, lines._inv_ds, _ints(line, n), s, out)
+    return out[0], out[1], out[2], out[3], out[4]
+
+
+def track(lines, line, x, y, s_hint):
+    """``lines.project(line, x, y, s_hint, hint_is_close=True)`` (s, d) for 1-D arrays, compiled."""
+    x = np.ascontiguousarray(x, dtype=float)
+    n = x.shape[0]
+    out = np.empty((2, n))
+    _track_many(lines.grid_table, lines.offset, lines.count, lines._n2, lines.length, lines._inv_ds,
+                lines.spacing_m, _ints(line, n), x, _floats(y, n), _floats(s_hint, n), out)
+    return out[0], out[1]

@@ -1,0 +1,231 @@
+"""The compiled kernel against the numpy reference it replaces, piece by piece and whole.
+
+Every fast path of the closed loop is checked against the code it stands in for: the fused
+Fleet step (``kernel="compiled"`` vs ``kernel="numpy"``), the road lookups, the exact ZOH,
+the block reads of the noise streams, and the loop rewrites of the preferred path.
+"""
+
+import dataclasses
+
+import numba
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from nlk.plugin import kernel
+from nlk.plugin.driver import CURVE_CURVATURE, DriverArray, _keyframe_curve, find_curves, smootherstep
+from nlk.plugin.fleet import Fleet
+from nlk.plugin.profiles import builtin_profiles
+from nlk.plugin.road import RoadLines, arc_polyline, sections_polyline
+from nlk.plugin.vehicle import VehicleParams, _as_arrays, discretize_zoh, discretize_zoh_2x2, lateral_matrices
+
+STATE = {"vehicle": ("x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps"),
+         "driver": ("delta_f", "integral", "noise", "wander_m"),
+         "fleet": ("s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m")}
+
+
+def _two_lane_road():
+    """Two parallel lanes 3.5 m apart through S-curves (the second lane is the first offset)."""
+    pts = sections_polyline([("straight", 150, 0), ("curve", 300, 350.0), ("straight", 100, 0),
+                             ("curve", -250, 300.0), ("straight", 400, 0)], step_m=1.0)
+    seg = np.diff(pts, axis=0)
+    nrm = np.column_stack([-seg[:, 1], seg[:, 0]]) / np.hypot(*seg.T)[:, None]
+    nrm = np.vstack([nrm, nrm[-1:]])
+    lines = RoadLines()
+    a = lines.add(pts, 3.5, name="right lane", left_clearance_m=3.5)
+    b = lines.add(pts + 3.5 * nrm, 3.5, name="left lane", right_clearance_m=3.5)
+    return lines, a, b
+
+
+def _fleet(kern, lines, a, b, n=12):
+    profs = builtin_profiles()
+    slow = dataclasses.replace(profs[1], name="slow perception",
+                               driver=dataclasses.replace(profs[1].driver, perception_hz=12.5))
+    mix = [profs[0], profs[1], profs[2], slow]
+    f = Fleet(lines, [mix[i % 4] for i in range(n)], [a if i % 3 else b for i in range(n)],
+              keys=[f"veh{i}" for i in range(n)], seed=11, kernel=kern)
+    f.place(np.linspace(20.0, 600.0, n), np.linspace(-0.3, 0.3, n), 0.0, np.linspace(8.0, 33.0, n))
+    return f
+
+
+def _drive(kern, seed=0):
+    """A run touching every branch: mixed perception rates, blocks of 1-10 steps, speeds
+    below the kinematic threshold, lane changes with ramps, inattention, perception noise."""
+    rng = np.random.default_rng(seed)
+    lines, a, b = _two_lane_road()
+    f = _fleet(kern, lines, a, b)
+    n = f.n
+    v = np.linspace(2.0, 34.0, n)
+    for block in range(40):
+        if block == 10:
+            f.change_line([1, 4], [b, b], 4.0)          # onto the left lane: a ramp runs
+        if block == 25:
+            f.change_line([0], [a], 3.0)
+        f.inattentive = rng.random(n) < 0.2 if block % 7 == 3 else np.zeros(n, bool)
+        f.perception_noise_rad = rng.normal(0.0, 0.002, (n, 2)) if block % 5 == 1 else np.zeros((n, 2))
+        f.advance(v * (1.0 + 0.02 * np.sin(block)), int(rng.integers(1, 11)))
+    return f
+
+
+def test_compiled_fleet_matches_the_numpy_reference():
+    ref, fast = _drive("numpy"), _drive("compiled")
+    assert ref.step_count == fast.step_count > 150
+    for part, names in STATE.items():
+        for name in names:
+            r = getattr(ref if part == "fleet" else getattr(ref, part), name)
+            c = getattr(fast if part == "fleet" else getattr(fast, part), name)
+            assert_allclose(c, r, rtol=0, atol=1e-9, err_msg=f"{part}.{name}")
+    for name in vars(ref.angles):
+        assert_allclose(getattr(fast.angles, name), getattr(ref.angles, name), rtol=0, atol=1e-8, err_msg=name)
+    assert np.array_equal(ref.driver._chunk_pos, fast.driver._chunk_pos)
+    assert_allclose(fast.driver._delay_line(ref.driver._buf_len), ref.driver._delay_line(ref.driver._buf_len),
+                    rtol=0, atol=1e-9)
+    # the run did what it claims: lane-change ramps, slow vehicles, wandering offsets
+    assert fast.angles is fast._ang_view                  # the compiled path ran
+    assert np.any(fast._extra_from != 0.0) and fast.vehicle._kin_min > 2.0
+    assert np.ptp(fast.d_m) > 0.1
+
+
+def test_advance_equals_single_steps():
+    lines, a, b = _two_lane_road()
+    one, block = _fleet("compiled", lines, a, b), _fleet("compiled", lines, a, b)
+    v = np.full(one.n, 27.0)
+    for _ in range(30):
+        one.step(v)
+    block.advance(v, 30)
+    for name in STATE["vehicle"]:
+        assert np.array_equal(getattr(one.vehicle, name), getattr(block.vehicle, name)), name
+    assert np.array_equal(one.s_m, block.s_m)
+
+
+def test_thread_count_does_not_change_the_numbers():
+    lines, a, b = _two_lane_road()
+    runs = []
+    before = numba.get_num_threads()
+    try:
+        for threads in (1, before):
+            numba.set_num_threads(threads)
+            f = _fleet("compiled", lines, a, b, n=40)
+            f.advance(np.full(f.n, 30.0), 200)
+            runs.append(f)
+    finally:
+        numba.set_num_threads(before)
+    for name in STATE["vehicle"]:
+        assert np.array_equal(getattr(runs[0].vehicle, name), getattr(runs[1].vehicle, name)), name
+
+
+def test_unknown_kernel_is_refused():
+    lines, a, _ = _two_lane_road()
+    with pytest.raises(ValueError, match=r"Fleet: kernel must be one of 'compiled', 'numpy', got 'fortran'"):
+        Fleet(lines, ["balanced"], [a], kernel="fortran")
+
+
+def test_compiled_road_lookups_match_roadlines():
+    lines, a, b = _two_lane_road()
+    rng = np.random.default_rng(4)
+    line = rng.integers(0, 2, 500)
+    s = rng.uniform(-30.0, lines.length[line] + 30.0)
+    for got, want in zip(kernel.frame(lines, line, s), lines.frame(line, s)):
+        assert_allclose(got, want, rtol=0, atol=1e-12)
+    x, y = lines.point_at(line, s, rng.uniform(-2.0, 2.0, 500))
+    # close hints (a tracked vehicle) and hints far enough off for the window search
+    for err in (0.05, 6.0):
+        hint = s + rng.uniform(-err, err, 500)
+        for got, want in zip(kernel.track(lines, line, x, y, hint),
+                             lines.project(line, x, y, s_hint=hint, hint_is_close=True)):
+            assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("speed", [0.5, 3.0, 12.0, 33.5, 45.0, 80.0])
+def test_compiled_zoh_matches_the_closed_form_and_expm(speed):
+    rng = np.random.default_rng(int(speed * 10))
+    params = [VehicleParams(mass_kg=rng.uniform(800, 3000), yaw_inertia_kgm2=rng.uniform(800, 6000),
+                            cornering_stiffness_front_npr=rng.uniform(2e4, 2e5),
+                            cornering_stiffness_rear_npr=rng.uniform(2e4, 2e5)) for _ in range(30)]
+    p = _as_arrays(params)
+    A, B = lateral_matrices(p, np.full(30, speed))
+    Ad, Bd = discretize_zoh_2x2(A, B, 0.01)
+    Ae, Be = discretize_zoh(A, B, 0.01)
+    Ak, Bk = np.zeros((30, 2, 2)), np.zeros((30, 2))
+    for i in range(30):
+        kernel.zoh_one(i, p["mass_kg"], p["yaw_inertia_kgm2"], p["cg_to_front_m"], p["cg_to_rear_m"],
+                       p["cornering_stiffness_front_npr"], p["cornering_stiffness_rear_npr"], speed, 0.01, Ak, Bk)
+    assert_allclose(Ak, Ad, rtol=1e-12, atol=1e-15)
+    assert_allclose(Bk, Bd, rtol=1e-11, atol=1e-16)
+    assert_allclose(Ak, Ae, rtol=1e-11, atol=1e-14)
+    assert_allclose(Bk, Be, rtol=1e-10, atol=1e-15)
+
+
+def test_noise_blocks_are_the_stream_step_by_step():
+    profs = builtin_profiles()
+
+    def drivers():
+        return DriverArray([profs[i % 3].driver for i in range(6)], [16.0] * 6, [500.0] * 6, [800.0] * 6,
+                           0.01, 3, [f"k{i}" for i in range(6)])
+
+    one, blk, plan = drivers(), drivers(), drivers()
+    chunk = one._chunk.shape[1]
+    for d in (one, blk, plan):           # every phase of running out, including exhausted
+        d._chunk_pos = np.array([0, chunk - 30, chunk - 10, chunk - 1, chunk, 5])
+    for steps in (10, 7, 1, 30, chunk + 3, 3 * chunk + 5, 3):
+        want = np.stack([one._white() for _ in range(steps)], axis=1)
+        assert np.array_equal(blk.white_block(steps), want), steps
+        pos, short, extra = plan.white_plan(steps)
+        got = np.empty_like(want)
+        for i in range(6):
+            got[i] = extra[short[i]] if short[i] >= 0 else plan._chunk[i, pos[i]:pos[i] + steps]
+        assert np.array_equal(got, want), steps
+        assert np.array_equal(one._chunk_pos, blk._chunk_pos) and np.array_equal(one._chunk_pos, plan._chunk_pos)
+
+
+def _find_curves_loop(s, kappa, smooth_m=20.0, threshold=CURVE_CURVATURE):
+    """The run detection of find_curves as the element loop it was (reference)."""
+    ds = s[1] - s[0]
+    n = max(int(round(smooth_m / ds)), 1)
+    k = np.convolve(np.pad(kappa, (n // 2, n - 1 - n // 2), mode="edge"), np.ones(n) / n, mode="valid")
+    sign = np.where(k > threshold, 1, np.where(k < -threshold, -1, 0))
+    runs, i = [], 0
+    while i < len(s):
+        if sign[i] == 0:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(s) and sign[j + 1] == sign[i]:
+            j += 1
+        runs.append((i, j, int(sign[i])))
+        i = j + 1
+    return runs
+
+
+def test_find_curves_runs_match_the_element_loop():
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        m = int(rng.integers(3, 600))
+        s = np.arange(m) * 1.0
+        kappa = np.repeat(rng.choice([-2e-3, 0.0, 1.5e-3], m // 9 + 1), 9)[:m] * rng.uniform(0.5, 2.0)
+        got = find_curves(s, kappa, min_length_m=0.0, merge_gap_m=-1.0)
+        want = _find_curves_loop(s, kappa)
+        assert [(c["start_m"], c["end_m"], c["sign"]) for c in got] == \
+            [(s[i], s[j], sg) for i, j, sg in want]
+
+
+def test_keyframe_curve_slices_match_the_masks():
+    s = np.arange(0.0, 300.0, 0.7)
+    keys = [(10.0, 0.0), (55.5, 0.4), (55.5, 0.4), (120.0, -0.2), (299.0, 0.0)]
+    want = np.zeros_like(s)
+    for (s0, v0), (s1, v1) in zip(keys[:-1], keys[1:]):
+        if s1 > s0:
+            sel = (s >= s0) & (s < s1)
+            want[sel] = v0 + (v1 - v0) * smootherstep((s[sel] - s0) / (s1 - s0))
+    assert np.array_equal(_keyframe_curve(s, keys), want)
+
+
+def test_arc_driven_by_both_kernels_keeps_the_lane():
+    """A plain sanity run: on a 620 m arc both kernels keep a vehicle within 1 m of the centre."""
+    lines = RoadLines()
+    a = lines.add(arc_polyline(620.0, 1500.0, step_m=1.0), 4.0)
+    for kern in ("numpy", "compiled"):
+        f = Fleet(lines, ["balanced"], [a], seed=3, kernel=kern)
+        f.place(10.0, 0.0, 0.0, 30.0)
+        f.advance(30.0, 3000)
+        assert abs(float(f.d_m[0])) < 1.0, kern
