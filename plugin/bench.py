@@ -5,9 +5,10 @@ from __future__ import annotations
 import os
 import time
 
+import numba
 import numpy as np
 
-from .fleet import Fleet
+from .fleet import KERNELS, Fleet
 from .profiles import builtin_profiles
 
 
@@ -24,20 +25,22 @@ def run(quick: bool = False, out=print) -> dict:
     profs = builtin_profiles()
     results = {}
     steps = 300 if quick else 2000
-    out(f"nlk bench core: closed loop at 100 Hz on the test highway ({steps} steps per size)")
-    for n in (1, 100, 1000):
-        fleet = Fleet(road.lines, [profs[i % 3] for i in range(n)], [road.id] * n, seed=1)
-        fleet.place(np.linspace(50.0, 9000.0, n), 0.0, 0.0, 75 * MPH)
-        v = np.full(n, 75 * MPH)
-        for _ in range(20):
-            fleet.step(v)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            fleet.step(v)
-        dt = time.perf_counter() - t0
-        rate = n * steps / dt
-        results[n] = rate
-        out(f"  {n:5d} vehicles: {rate:12.4g} vehicle-steps/s  ({dt / steps * 1e6:8.1f} us per step)")
+    out(f"nlk bench core: closed loop at 100 Hz on the test highway ({steps} steps per size; "
+        f"compiled kernel on {numba.get_num_threads()} threads, and the numpy reference)")
+    for kernel in KERNELS:
+        for n in (1, 100, 1000):
+            fleet = Fleet(road.lines, [profs[i % 3] for i in range(n)], [road.id] * n, seed=1, kernel=kernel)
+            fleet.place(np.linspace(50.0, 9000.0, n), 0.0, 0.0, 75 * MPH)
+            v = np.full(n, 75 * MPH)
+            for _ in range(20):
+                fleet.step(v)
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                fleet.step(v)
+            dt = time.perf_counter() - t0
+            rate = n * steps / dt
+            results[n if kernel == "compiled" else f"{kernel}@{n}"] = rate
+            out(f"  {kernel:8s} {n:5d} vehicles: {rate:12.4g} vehicle-steps/s  ({dt / steps * 1e6:8.1f} us per step)")
     if not quick:
         cpu0 = time.process_time()
         res = simulate(road, [profs[0]], 75 * MPH, seed=1)

@@ -417,29 +417,30 @@ def _track_many(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s_hint, out):
         out[0, i], out[1, i] = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, line[i], x[i], y[i], s_hint[i])
 
 
-def _ints(a, n):
-    a = np.asarray(a)
-    return np.ascontiguousarray(np.broadcast_to(a, (n,)), dtype=np.int64)
-
-
-def _floats(a, n):
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), (n,)))
+def _as(a, n, dtype):
+    """``a`` as a writable contiguous (n,) array of ``dtype`` (one compiled signature for all)."""
+    a = np.asarray(a, dtype)
+    if a.shape != (n,):
+        a = np.broadcast_to(a, (n,))
+    if not (a.flags.c_contiguous and a.flags.writeable):
+        a = np.array(a, dtype)
+    return a
 
 
 def frame(lines, line, s):
     """``lines.frame(line, s)`` (x, y, heading, curvature, width) for 1-D arrays, compiled."""
-    s = np.ascontiguousarray(s, dtype=float)
-    n = s.shape[0]
+    n = np.shape(s)[0]
     out = np.empty((5, n))
-    _frame_many(lines.grid_table, lines.offset, lines._n2, lines.length, lines._inv_ds, _ints(line, n), s, out)
+    _frame_many(lines.grid_table, lines.offset, lines._n2, lines.length, lines._inv_ds, _as(line, n, np.int64),
+                _as(s, n, float), out)
     return out[0], out[1], out[2], out[3], out[4]
 
 
 def track(lines, line, x, y, s_hint):
     """``lines.project(line, x, y, s_hint, hint_is_close=True)`` (s, d) for 1-D arrays, compiled."""
-    x = np.ascontiguousarray(x, dtype=float)
-    n = x.shape[0]
+    n = np.shape(x)[0]
     out = np.empty((2, n))
     _track_many(lines.grid_table, lines.offset, lines.count, lines._n2, lines.length, lines._inv_ds,
-                lines.spacing_m, _ints(line, n), x, _floats(y, n), _floats(s_hint, n), out)
+                lines.spacing_m, _as(line, n, np.int64), _as(x, n, float), _as(y, n, float), _as(s_hint, n, float),
+                out)
     return out[0], out[1]

@@ -167,8 +167,9 @@ class NLKController(_Base):
         self.intent_hz = float(intent_hz)
         self.accept_headway_s = float(accept_headway_s)
         self._gap_range_m = 200.0
-        self._pos_of: dict = {}         # this step's lane position of each ego (m)
-        self._spd_of: dict = {}         # this step's speed of each ego (m/s)
+        self._read_now = ([], [], [], [])   # this step's (ids, lane positions, speeds, missing rows)
+        self._pos_of: dict | None = {}  # lookups built from it when first needed
+        self._spd_of: dict | None = {}
         self._occupied: dict = {}       # this step's [(id, lane position)] per lane, as asked
         self._vinfo_cache: dict = {}    # id -> (length, minGap, decel), dropped on arrival
         self._watch_every = 1
@@ -386,12 +387,10 @@ class NLKController(_Base):
             lanes = [r[_VAR_LANE_ID] for r in rs]
             pos_l = [r[_VAR_LANEPOSITION] for r in rs]
             spd_l = [r[_VAR_SPEED] for r in rs]
-        # the egos' positions and speeds of this step, for the gap checks (no further call)
-        self._pos_of = dict(zip(ids, pos_l))
-        self._spd_of = dict(zip(ids, spd_l))
-        for i in missing:
-            self._pos_of.pop(ids[i], None)
-            self._spd_of.pop(ids[i], None)
+        # the egos' positions and speeds of this step, for the gap checks (no further call;
+        # the lookups are built by the first check of the step)
+        self._read_now = (ids, pos_l, spd_l, missing)
+        self._pos_of = self._spd_of = None
         return lanes, np.array(pos_l, float), np.array(spd_l, float), missing
 
     def _drop(self, rows, reasons, t, lanes, *arrays):
@@ -763,7 +762,7 @@ class NLKController(_Base):
         V, L, net = self.api.vehicle, self.api.lane, self.net
         vid = self.ids[i]
         rng = self._gap_range_m
-        pos_of = self._pos_of
+        pos_of = self._step_lookups()[0]
 
         def lane_pos(nid):      # egos' positions were read this step (no call)
             x = pos_of.get(nid)
@@ -833,8 +832,17 @@ class NLKController(_Base):
         return ""
 
     def _speed_of(self, vid: str) -> float:
-        x = self._spd_of.get(vid)
+        x = self._step_lookups()[1].get(vid)
         return float(x) if x is not None else float(self.api.vehicle.getSpeed(vid))
+
+    def _step_lookups(self) -> tuple:
+        """({id: lane position}, {id: speed}) of the egos as read this step."""
+        if self._pos_of is None:
+            ids, pos_l, spd_l, missing = self._read_now
+            gone = {ids[i] for i in missing}
+            self._pos_of = {v: p for v, p in zip(ids, pos_l) if v not in gone}
+            self._spd_of = {v: x for v, x in zip(ids, spd_l) if v not in gone}
+        return self._pos_of, self._spd_of
 
     def _vinfo(self, vid: str) -> tuple:
         """(length, minGap, decel) of a vehicle, cached until it arrives (each is a round trip
