@@ -104,6 +104,10 @@ class Fleet:
         self.far_preview = P["far_preview_s"]
         self.far_anticipation = P["far_anticipation"]
         self._path_lead = np.array([p.path.lead_s for p in self.profiles])
+        #: half the body width plus the path's edge margin (m): the preferred path keeps the
+        #: body inside a lane of width w while its offset is within w / 2 minus this
+        self.inside_margin_m = np.array([0.5 * v.width_m + p.path.edge_margin_m
+                                         for p, v in zip(self.profiles, self.vehicle_params)]).reshape(n)
         self._ff_gain = P["feedforward_gain"]
         self._ff_time = P["feedforward_time_s"]
         # steady cornering: delta = (L + K v^2) kappa; store L and K per vehicle
@@ -132,6 +136,10 @@ class Fleet:
         #: perceived near and far angles
         self.inattentive = np.zeros(n, bool)
         self.perception_noise_rad = np.zeros((n, 2))
+        #: per-vehicle bounds on the preferred path's offset (m; lower, upper), set between
+        #: steps (the SUMO adapter keeps a path from cutting into an occupied lane); the
+        #: default (-inf, inf) leaves the path's own limits
+        self.offset_cap_m = np.tile([-np.inf, np.inf], (n, 1))
         self.desired_offset_m = np.zeros(n)
         self._extra_from = np.zeros(n)
         self._extra_s0 = np.zeros(n)
@@ -182,9 +190,13 @@ class Fleet:
         return self._path_grid[self._path_index(s_m, idx)]
 
     def _aim_offset(self, s_m, idx, wander) -> np.ndarray:
-        """Preferred offset plus wander, within the path's limits, plus any lane change (m)."""
+        """Preferred offset plus wander, within the path's limits and the vehicles' offset
+        caps, plus any lane change (m)."""
         j = self._path_index(s_m, idx)
-        d = np.minimum(np.maximum(self._path_grid[j] + wander, self._path_lower[j]), self._path_upper[j])
+        cap = self.offset_cap_m if idx is None else self.offset_cap_m[idx]
+        lo = np.maximum(self._path_lower[j], cap[:, 0])
+        hi = np.minimum(self._path_upper[j], cap[:, 1])
+        d = np.minimum(np.maximum(self._path_grid[j] + wander, lo), hi)
         return d + self.extra_offset_at(s_m, idx)
 
     # ------------------------------------------------------------------ state
@@ -275,9 +287,11 @@ class Fleet:
         return np.where(self._extra_from[idx] != 0.0, np.maximum(left, 0.0), 0.0)
 
     # ------------------------------------------------------------------ membership
-    _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "perception_every",
-               "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m", "_ff_gain", "_ff_time", "inattentive",
-               "perception_noise_rad",
+    _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "inside_margin_m",
+               "perception_every",
+               "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m", "_ff_gain", "_ff_time",
+               "inattentive",
+               "perception_noise_rad", "offset_cap_m",
                "_steer_gain", "_extra_from", "_extra_s0",
                "_extra_len", "_speed")
     _LISTS = ("profiles", "keys", "vehicle_params")
@@ -428,12 +442,14 @@ class Fleet:
                 self.line, self.near_distance, self.far_preview, self.far_anticipation, self._path_lead,
                 self._ff_time, self._ff_gain, self._steer_gain, self.perception_every,
                 np.ascontiguousarray(self.perception_noise_rad, dtype=float),
+                np.ascontiguousarray(self.offset_cap_m, dtype=float),
                 np.ascontiguousarray(self.inattentive, dtype=bool),
                 bool(self.inattentive.any()), bool(self._extra_from.any()),
                 self._path_off, self._path_cnt, self._path_grid, self._path_kappa, self._path_lower,
                 self._path_upper, self._extra_from, self._extra_s0, self._extra_len, FF_SPAN_M,
                 self.s_m, self.d_m, self.e_near, self.e_far, self.feedforward, self.desired_offset_m, self._ang,
-                drv._buf, drv._head, drv.delay_steps, drv._chunk, wpos, wshort, wextra, drv.noise_a, drv.noise_b, drv.wander_a, drv.wander_b,
+                drv._buf, drv._head, drv.delay_steps, drv._chunk, wpos, wshort, wextra, drv.noise_a, drv.noise_b,
+                drv.wander_a, drv.wander_b,
                 drv.error_clamp, drv._kin_dt, drv._kif_dt, drv._kpn, drv._kpf, drv.integral_limit, drv.max_delta,
                 drv.max_rate, drv.lag_alpha, drv.integral, drv.delta_f, drv.noise, drv.wander_m,
                 veh._Ad, veh._Bd, veh._v_cached, p["mass_kg"], p["yaw_inertia_kgm2"],

@@ -298,11 +298,12 @@ def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
 def advance(nsub, step_count, dt, v, spacing_inv,
             G, E, off, cnt, length, inv_ds, ds, cap, U,
             line, near_distance, far_preview, far_anticipation, path_lead, ff_time, ff_gain, steer_gain,
-            perception_every, perception_noise, inattentive, any_hold, any_extra,
+            perception_every, perception_noise, offset_cap, inattentive, any_hold, any_extra,
             p_off, p_cnt, path_grid, path_kappa, path_lower, path_upper, e_from, e_s0, e_len, ff_span,
             s_m, d_m, e_near, e_far, feedforward, desired_offset, ang,
-            buf, head, delay_steps, chunk, chunk_pos, short, extra, noise_a, noise_b, wander_a, wander_b, error_clamp, kin_dt, kif_dt,
-            kpn, kpf, integral_limit, max_delta, max_rate, lag_alpha, integral, delta_f, noise, wander,
+            buf, head, delay_steps, chunk, chunk_pos, short, extra, noise_a, noise_b, wander_a, wander_b,
+            error_clamp, kin_dt, kif_dt, kpn, kpf, integral_limit, max_delta, max_rate, lag_alpha, integral,
+            delta_f, noise, wander,
             Ad, Bd, v_cached, mass, inertia, cf, cr, kin_speed, lf_m, lr_m,
             x_m, y_m, yaw_rad, beta_rad, yaw_rate):
     """``nsub`` closed-loop steps of every vehicle (Fleet.step ``nsub`` times at speeds ``v``);
@@ -321,8 +322,8 @@ def advance(nsub, step_count, dt, v, spacing_inv,
         for k in range(nsub):
             # perception, at its own rate
             if (step_count + k) % perception_every[i] == 0:
-                _perceive_one(i, vi, G, E, off, cnt, n2, length, inv_ds, ds, cap, U, line,
-                              x_m[i], y_m[i], yaw_rad[i], s_m[i], near_distance[i], far_preview[i], ang, gs, scratch)
+                _perceive_one(i, vi, G, E, off, cnt, n2, length, inv_ds, ds, cap, U, line, x_m[i], y_m[i],
+                              yaw_rad[i], s_m[i], near_distance[i], far_preview[i], ang, gs, scratch)
                 a = ang[i]
                 s, d = a[0], a[1]
                 s_m[i], d_m[i] = s, d
@@ -332,10 +333,11 @@ def advance(nsub, step_count, dt, v, spacing_inv,
                 s_near = s + lead + Dn
                 wnd = wander[i]
                 po, pc = p_off[i], p_cnt[i]
+                clo, chi = offset_cap[i, 0], offset_cap[i, 1]
                 j = _path_index(s_here, spacing_inv, po, pc)
-                d_here = min(max(path_grid[j] + wnd, path_lower[j]), path_upper[j])
+                d_here = min(max(path_grid[j] + wnd, max(path_lower[j], clo)), min(path_upper[j], chi))
                 j = _path_index(s_near, spacing_inv, po, pc)
-                d_near = min(max(path_grid[j] + wnd, path_lower[j]), path_upper[j])
+                d_near = min(max(path_grid[j] + wnd, max(path_lower[j], clo)), min(path_upper[j], chi))
                 if any_extra:
                     d_here = d_here + _extra(s_here, e_from[i], e_s0[i], e_len[i])
                     d_near = d_near + _extra(s_near, e_from[i], e_s0[i], e_len[i])

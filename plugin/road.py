@@ -150,11 +150,12 @@ class RoadLines:
         Every per-grid-point array of all lines (``S``, ``X``, ..., ``K2``) is one column of
         :attr:`grid_table`, shape (capacity, 12), so one lookup reads one or two cache lines;
         the lane edge points are :attr:`edge_table`, shape (3 * capacity, 2): x and y of
-        (right edge, centre, left edge) blocks of ``capacity`` points each. A line already built is never touched again and
-        the buffers grow by doubling, so adding lines one at a time (a SUMO controller meeting
-        new lanes) costs the new lines' length, not the length of all lines. Each line's grid
-        arrays are views into the buffers (one copy of the data). Beyond the points in use the
-        buffers hold zeros that no lookup reaches (indices come from ``offset`` and ``count``).
+        (right edge, centre, left edge) blocks of ``capacity`` points each. A line already
+        built is never touched again and the buffers grow by doubling, so adding lines one at
+        a time (a SUMO controller meeting new lanes) costs the new lines' length, not the
+        length of all lines. Each line's grid arrays are views into the buffers (one copy of
+        the data). Beyond the points in use the buffers hold zeros that no lookup reaches
+        (indices come from ``offset`` and ``count``).
         """
         parts = self._parts
         done = getattr(self, "_n_built", 0)

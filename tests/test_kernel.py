@@ -50,7 +50,8 @@ def _fleet(kern, lines, a, b, n=12):
 
 def _drive(kern, seed=0):
     """A run touching every branch: mixed perception rates, blocks of 1-10 steps, speeds
-    below the kinematic threshold, lane changes with ramps, inattention, perception noise."""
+    below the kinematic threshold, lane changes with ramps, inattention, perception noise,
+    offset caps."""
     rng = np.random.default_rng(seed)
     lines, a, b = _two_lane_road()
     f = _fleet(kern, lines, a, b)
@@ -61,6 +62,10 @@ def _drive(kern, seed=0):
             f.change_line([1, 4], [b, b], 4.0)          # onto the left lane: a ramp runs
         if block == 25:
             f.change_line([0], [a], 3.0)
+        if block == 15:
+            f.offset_cap_m[2:5] = (-0.1, 0.15)          # an occupied lane beside: capped paths
+        if block == 33:
+            f.offset_cap_m[2:5] = (-np.inf, np.inf)
         f.inattentive = rng.random(n) < 0.2 if block % 7 == 3 else np.zeros(n, bool)
         f.perception_noise_rad = rng.normal(0.0, 0.002, (n, 2)) if block % 5 == 1 else np.zeros((n, 2))
         f.advance(v * (1.0 + 0.02 * np.sin(block)), int(rng.integers(1, 11)))

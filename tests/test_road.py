@@ -129,9 +129,11 @@ def test_lines_added_one_at_a_time_match_lines_built_at_once():
     x, y = one.point_at(line, s, rng.uniform(-2, 2, 400))
     for a, b in zip(one.project(line, x, y), bulk.project(line, x, y)):
         assert_allclose(a, b, rtol=0, atol=1e-12)
-    g = one.grid_index(line[:, None], s[:, None] + np.arange(3.0))
+    ahead = s[:, None] + np.arange(3.0)
     side = rng.integers(-1, 2, 400).astype(float)
-    for a, b in zip(one.edge_samples(g, side), bulk.edge_samples(bulk.grid_index(line[:, None], s[:, None] + np.arange(3.0)), side)):
+    got = one.edge_samples(one.grid_index(line[:, None], ahead), side)
+    want = bulk.edge_samples(bulk.grid_index(line[:, None], ahead), side)
+    for a, b in zip(got, want):
         assert_allclose(a, b, rtol=0, atol=0)
     for i in range(len(polys)):
         for k in ("s", "x", "h", "k", "w"):

@@ -119,3 +119,45 @@ def test_lane_sequence_from_a_junction_lane_continues_along_the_route():
         assert ch.lanes[:2] == (":n21_0_0", "s21_0") and "s22_0" in ch.lanes
     finally:
         libsumo.close()
+
+
+def _cut_beside(with_car: bool):
+    """The aggressive ego on the right lane of the test highway at 30 m/s through its first
+    curves (it cuts the left curves over the lane line into the left lane's room), with or
+    without a car held beside it on the left lane; returns the ego's largest offset to the
+    left (m, front bumper, as written to SUMO) and the number of collisions."""
+    _start()
+    try:
+        _add("ego", 0, 100.0, 30.0)
+        if with_car:
+            _add("car", 1, 100.0, 30.0)
+        libsumo.simulationStep()
+        _hold("ego", 30.0)
+        if with_car:
+            _hold("car", 30.0)
+        c = NLKController(libsumo, egos={"ego": "aggressive"}, use_params=False, seed=1)
+        libsumo.addStepListener(c)
+        most, hits = 0.0, 0
+        while libsumo.simulation.getTime() < 110.0:
+            libsumo.simulationStep()
+            hits += libsumo.simulation.getCollidingVehiclesNumber()
+            if "ego" in c.egos:
+                most = max(most, libsumo.vehicle.getLateralLanePosition("ego"))
+        assert c.egos == ["ego"], c.events
+        return most, hits
+    finally:
+        libsumo.close()
+
+
+def test_no_curve_cutting_into_an_occupied_lane():
+    """A person cuts a curve over the lane line only when the lane beside is free: with the
+    left lane free the aggressive ego's front goes ~1.5 m left of its lane centre (its path
+    may take the body 0.7 m over the line); with a car beside, its path is capped at the
+    in-lane limit (0.7 m: half the 4 m lane less half the 1.8 m body less its 0.4 m edge
+    margin) and the body stays in its lane (front offset under 2.0 - 0.9 m; 1.50 m without
+    the rule), and nobody is hit."""
+    free, hits_free = _cut_beside(False)
+    beside, hits_beside = _cut_beside(True)
+    assert free > 1.3, free
+    assert beside < 1.05, beside
+    assert hits_free == hits_beside == 0

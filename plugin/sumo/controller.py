@@ -525,8 +525,11 @@ class NLKController(_Base):
         self.last = {"shift": shift, "v": v}
         # 4) chain bookkeeping for the model line (continuations near the end of a line)
         s_sumo = s_sumo - self._update_model_chains(s_new)
-        # 5) lane changes wanted by SUMO or requested
-        gone = self._lane_change_intents(t, lanes, pos)
+        # 5) at each ego's glance: no cutting into an occupied lane; lane changes wanted by
+        # SUMO or requested
+        glance = self._glance_due(self.counters["steps"])
+        self._keep_out_of_occupied_lanes(glance, lanes, pos)
+        gone = self._lane_change_intents(t, lanes, pos, glance)
         if gone:
             if not self._n:
                 return
@@ -622,7 +625,56 @@ class NLKController(_Base):
         x = step * r + (np.arange(self._n) * _GOLDEN) % 1.0
         return np.floor(x) > np.floor(x - r)
 
-    def _lane_change_intents(self, t: float, lanes, pos) -> list:
+    def _keep_out_of_occupied_lanes(self, glance, lanes, pos) -> None:
+        """Egos whose preferred path would take the body over a lane line, into the room of an
+        adjacent lane where a vehicle is near, keep inside their lane instead (as a person
+        does not cut a curve into an occupied lane): their offset is capped at the in-lane
+        limit on that side until a later glance finds the lane free. Judged at each ego's
+        glance; a vehicle is near when it is on the adjacent lane from ``1.5 s * v + 10 m``
+        behind to ``3 s * v + 10 m`` ahead of the ego's front (positions on the same edge)."""
+        fleet = self.fleet
+        idx = np.flatnonzero(glance & ~self._changing)
+        if not idx.size:
+            return
+        v = self.speed_mps[idx]
+        dstar = fleet.preferred_offset_at(fleet.s_m[idx] + fleet._path_lead[idx] * v, idx)
+        width = kernel.frame(self.lines, fleet.line[idx], fleet.s_m[idx])[4]
+        inside = np.maximum(0.5 * width - fleet.inside_margin_m[idx], 0.0)
+        cap = fleet.offset_cap_m
+        over = np.abs(dstar) > inside
+        cap[idx[~over]] = (-np.inf, np.inf)         # the path stays in the lane: no cap
+        net = self.net
+        for k in np.flatnonzero(over).tolist():
+            i = int(idx[k])
+            lane = lanes[i]
+            if lane[:1] == ":":
+                continue                # on a junction lane: judged after it
+            side = 1 if dstar[k] > 0 else -1
+            col = 1 if side > 0 else 0
+            other = net.neighbour(lane, side)
+            busy = other is not None and self._lane_busy(other, float(pos[i]), float(v[k]), self.ids[i])
+            cap[i, col] = side * inside[k] if busy else side * np.inf
+            cap[i, 1 - col] = -side * np.inf
+
+    def _lane_busy(self, lane_id: str, p: float, v: float, vid: str) -> bool:
+        """Whether a vehicle (other than ``vid``) is on ``lane_id`` between ``1.5 s * v + 10 m``
+        behind and ``3 s * v + 10 m`` ahead of lane position ``p``."""
+        lo, hi = p - 1.5 * v - 10.0, p + 3.0 * v + 10.0
+        return any(lo <= x <= hi for nid, x in self._lane_vehicles(lane_id) if nid != vid)
+
+    def _lane_vehicles(self, lane_id: str) -> list:
+        """[(id, lane position)] of the vehicles on a lane at this step (one call per lane and
+        step; egos' positions from this step's read)."""
+        here = self._occupied.get(lane_id)
+        if here is None:
+            pos_of = self._step_lookups()[0]
+            V = self.api.vehicle
+            here = self._occupied[lane_id] = [
+                (nid, float(pos_of[nid]) if nid in pos_of else float(V.getLanePosition(nid)))
+                for nid in self.api.lane.getLastStepVehicleIDs(lane_id)]
+        return here
+
+    def _lane_change_intents(self, t: float, lanes, pos, glance=None) -> list:
         """Start the lane changes SUMO wants (or that were requested); returns the egos handed
         back because there is no room left to change lanes as a person would.
 
@@ -636,7 +688,9 @@ class NLKController(_Base):
         start_idx, start_chain, start_dur, give_up, why = [], [], [], [], []
         # SUMO's lane-change wishes are read at about intent_hz per vehicle (staggered), as a
         # person glances at the mirrors: reading them every step costs two calls per vehicle
-        due = self._glance_due(self.counters["steps"]) & (t >= self._cooldown) & ~self._changing
+        if glance is None:
+            glance = self._glance_due(self.counters["steps"])
+        due = glance & (t >= self._cooldown) & ~self._changing
         cand = np.flatnonzero(due).tolist()
         if self._requests:
             pos_of = {v: i for i, v in enumerate(self.ids)}
@@ -728,6 +782,7 @@ class NLKController(_Base):
                 self._sync_j(i)
                 self._changing[i] = True
                 self._intent_since[i] = np.nan
+                fleet.offset_cap_m[i] = (-np.inf, np.inf)      # judged again on the new lane
                 self.events.append(Event(t, self.ids[i], "lane_change",
                                          f"{'left' if self._lc_dir[i] > 0 else 'right'} in {dur:.1f} s"))
             durs = np.array(start_dur)
@@ -759,7 +814,7 @@ class NLKController(_Base):
         """
         if target is None:
             return ""           # on a junction lane: judged again once past it
-        V, L, net = self.api.vehicle, self.api.lane, self.net
+        V, net = self.api.vehicle, self.net
         vid = self.ids[i]
         rng = self._gap_range_m
         pos_of = self._step_lookups()[0]
@@ -768,13 +823,7 @@ class NLKController(_Base):
             x = pos_of.get(nid)
             return float(x) if x is not None else float(V.getLanePosition(nid))
 
-        occupied = self._occupied      # this step's vehicles and positions per lane
-
-        def on(lane_id):
-            here = occupied.get(lane_id)
-            if here is None:
-                here = occupied[lane_id] = [(nid, lane_pos(nid)) for nid in L.getLastStepVehicleIDs(lane_id)]
-            return here
+        on = self._lane_vehicles
 
         try:
             p = lane_pos(vid)
