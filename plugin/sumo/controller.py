@@ -936,6 +936,32 @@ class NLKController(_Base):
         self.fleet.change_line(np.array(idx), np.array([self._schain[i].line for i in idx]), self.min_lane_change_s,
                                s_hint=hint)
         self.counters["lane_changes_aborted"] += len(idx)
+        for i in idx:
+            self._drop_back_behind_leader(i)
+
+    def _drop_back_behind_leader(self, i: int) -> None:
+        """Ego i steers back into its lane behind the vehicle it was leaving: with its body
+        beside that vehicle, SUMO's sub-lane model no longer counted it as its leader and may
+        have let it speed up; returning faster than the leader into less than the secure gap
+        makes SUMO brake hard. So the driver eases off to the leader's speed first (SUMO's
+        ``slowDown`` at up to 3 m/s^2), as a person who aborts an overtaking does."""
+        V = self.api.vehicle
+        vid, lane = self.ids[i], self._slane[i]
+        try:
+            p = float(V.getLanePosition(vid))
+            v = float(V.getSpeed(vid))
+            ahead = [(x, nid) for nid, x in self._lane_vehicles(lane) if nid != vid and x > p]
+            if not ahead:
+                return
+            x_l, lead = min(ahead)
+            v_l = self._speed_of(lead)
+            length_l, _, decel_l = self._vinfo(lead)
+            gap = x_l - length_l - p - self._vinfo(vid)[1]
+            secure = float(V.getSecureGap(vid, v, v_l, decel_l, lead))
+            if v > v_l and gap < 2.0 * secure:
+                V.slowDown(vid, max(v_l - 0.5, 0.0), max((v - v_l + 0.5) / 3.0, 0.5))
+        except Exception:       # a vehicle left meanwhile: nothing to ease off for
+            pass
 
     def _sumo_lane_change(self, i: int, lane_id: str, t: float) -> bool:
         """SUMO put ego i on ``lane_id`` itself: follow that lane from now on (continuous)."""
