@@ -419,9 +419,11 @@ class Fleet:
                 setattr(obj, name, np.array(a, dtype=float))
 
     def _advance_compiled(self, v: np.ndarray, steps: int) -> None:
+        import numba
+
         from . import kernel
 
-        lines, drv, veh = self.lines, self.driver, self.vehicle
+        drv, veh = self.driver, self.vehicle
         if self.angles is not getattr(self, "_ang_view", None):
             # the angles were set by the numpy code (place, change_line): the kernel's table
             # takes them over and the Angles fields become views of its columns
@@ -433,31 +435,42 @@ class Fleet:
         self._own(veh, "x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps")
         self._speed = v
         wpos, wshort, wextra = drv.white_plan(steps)
-        p = veh._p
-        with _KERNEL_LOCK:      # numba's default thread pool takes one parallel launch at a time
-            kernel.advance(
-                steps, self.step_count, self.dt_s, v, 1.0 / lines.spacing_m,
-                lines.grid_table, lines.edge_table, lines.offset, lines.count, lines.length, lines._inv_ds,
-                lines.spacing_m, lines._cap, _PERCEPTION_U,
-                self.line, self.near_distance, self.far_preview, self.far_anticipation, self._path_lead,
-                self._ff_time, self._ff_gain, self._steer_gain, self.perception_every,
-                np.ascontiguousarray(self.perception_noise_rad, dtype=float),
-                np.ascontiguousarray(self.offset_cap_m, dtype=float),
-                np.ascontiguousarray(self.inattentive, dtype=bool),
-                bool(self.inattentive.any()), bool(self._extra_from.any()),
-                self._path_off, self._path_cnt, self._path_grid, self._path_kappa, self._path_lower,
-                self._path_upper, self._extra_from, self._extra_s0, self._extra_len, FF_SPAN_M,
-                self.s_m, self.d_m, self.e_near, self.e_far, self.feedforward, self.desired_offset_m, self._ang,
-                drv._buf, drv._head, drv.delay_steps, drv._chunk, wpos, wshort, wextra, drv.noise_a, drv.noise_b,
-                drv.wander_a, drv.wander_b,
-                drv.error_clamp, drv._kin_dt, drv._kif_dt, drv._kpn, drv._kpf, drv.integral_limit, drv.max_delta,
-                drv.max_rate, drv.lag_alpha, drv.integral, drv.delta_f, drv.noise, drv.wander_m,
-                veh._Ad, veh._Bd, veh._v_cached, p["mass_kg"], p["yaw_inertia_kgm2"],
-                p["cornering_stiffness_front_npr"], p["cornering_stiffness_rear_npr"],
-                p["kinematic_speed_mps"], p["cg_to_front_m"], p["cg_to_rear_m"],
-                veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps)
+        threads = numba.get_num_threads()
+        with _KERNEL_LOCK:      # numba's thread pool takes one parallel launch at a time
+            if self.n < kernel.PARALLEL_MIN_VEHICLES:
+                numba.set_num_threads(1)
+            try:
+                self._launch(kernel, steps, v, wpos, wshort, wextra)
+            finally:
+                numba.set_num_threads(threads)
         drv._head = (drv._head + steps) % drv._buf_len
         self.step_count += steps
+
+    def _launch(self, kernel, steps, v, wpos, wshort, wextra) -> None:
+        """The kernel call itself: every array of the loop, in the kernel's order."""
+        lines, drv, veh = self.lines, self.driver, self.vehicle
+        p = veh._p
+        kernel.advance(
+            steps, self.step_count, self.dt_s, v, 1.0 / lines.spacing_m,
+            lines.grid_table, lines.edge_table, lines.offset, lines.count, lines.length, lines._inv_ds,
+            lines.spacing_m, lines._cap, _PERCEPTION_U,
+            self.line, self.near_distance, self.far_preview, self.far_anticipation, self._path_lead,
+            self._ff_time, self._ff_gain, self._steer_gain, self.perception_every,
+            np.ascontiguousarray(self.perception_noise_rad, dtype=float),
+            np.ascontiguousarray(self.offset_cap_m, dtype=float),
+            np.ascontiguousarray(self.inattentive, dtype=bool),
+            bool(self.inattentive.any()), bool(self._extra_from.any()),
+            self._path_off, self._path_cnt, self._path_grid, self._path_kappa, self._path_lower,
+            self._path_upper, self._extra_from, self._extra_s0, self._extra_len, FF_SPAN_M,
+            self.s_m, self.d_m, self.e_near, self.e_far, self.feedforward, self.desired_offset_m, self._ang,
+            drv._buf, drv._head, drv.delay_steps, drv._chunk, wpos, wshort, wextra, drv.noise_a, drv.noise_b,
+            drv.wander_a, drv.wander_b,
+            drv.error_clamp, drv._kin_dt, drv._kif_dt, drv._kpn, drv._kpf, drv.integral_limit, drv.max_delta,
+            drv.max_rate, drv.lag_alpha, drv.integral, drv.delta_f, drv.noise, drv.wander_m,
+            veh._Ad, veh._Bd, veh._v_cached, p["mass_kg"], p["yaw_inertia_kgm2"],
+            p["cornering_stiffness_front_npr"], p["cornering_stiffness_rear_npr"],
+            p["kinematic_speed_mps"], p["cg_to_front_m"], p["cg_to_rear_m"],
+            veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps)
 
     def _step_numpy(self, v: np.ndarray) -> None:
         """One step with the reference numpy code."""

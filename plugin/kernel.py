@@ -10,18 +10,28 @@ numbers (cross-checked in ``tests/test_kernel.py``). The numpy code stays the re
 tested against.
 
 Nothing is compiled at import; the first call compiles (a few seconds) and caches the
-machine code next to this file (``cache=True``) or in ``NUMBA_CACHE_DIR``.
+machine code next to this file (``cache=True``) or in ``NUMBA_CACHE_DIR``. Fleets of at
+least ``PARALLEL_MIN_VEHICLES`` vehicles share their vehicles among numba's threads
+(``NUMBA_NUM_THREADS``); smaller ones run on the calling thread (waking threads costs more
+than it saves for a few vehicles).
 """
 
 from __future__ import annotations
 
 import cmath
 import math
+import os
 
-import numpy as np
-from numba import njit, prange
+# numba's OpenMP threading layer spins its idle threads after each parallel region by
+# default (GNU OpenMP: OMP_WAIT_POLICY active), which would keep a second core busy between
+# SUMO steps for nothing; passive threads sleep. Only a default: a policy the user set wins,
+# and it only takes effect if OpenMP is not loaded yet.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from .perception import CURVATURE_FADE, STRAIGHT_CURVATURE, TANGENT_MAX_PREVIEW_S, TANGENT_MIN_DISTANCE_M, _COARSE
+import numpy as np  # noqa: E402
+from numba import njit, prange  # noqa: E402
+
+from .perception import CURVATURE_FADE, STRAIGHT_CURVATURE, TANGENT_MAX_PREVIEW_S, TANGENT_MIN_DISTANCE_M
 from .road import TRACK_TOLERANCE_M
 
 # columns of RoadLines.grid_table: S X Y H K W DX DY DH DW IS K2
@@ -31,6 +41,8 @@ ANGLE_FIELDS = ("s_m", "d_m", "dpsi_rad", "kappa", "near_rad", "far_rad", "near_
                 "far_distance_m", "tangent_weight", "side", "far_s_m", "near_x_m", "near_y_m", "far_x_m",
                 "far_y_m", "ref_x_m", "ref_y_m", "ref_heading_rad")
 _PI = math.pi
+#: Fleets at least this large use numba's threads (see the module docstring).
+PARALLEL_MIN_VEHICLES = 64
 
 
 @njit(cache=True, inline="always")

@@ -110,7 +110,7 @@ def test_thread_count_does_not_change_the_numbers():
     try:
         for threads in (1, before):
             numba.set_num_threads(threads)
-            f = _fleet("compiled", lines, a, b, n=40)
+            f = _fleet("compiled", lines, a, b, n=kernel.PARALLEL_MIN_VEHICLES + 16)
             f.advance(np.full(f.n, 30.0), 200)
             runs.append(f)
     finally:

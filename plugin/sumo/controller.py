@@ -421,7 +421,7 @@ class NLKController(_Base):
         self._jhi[i] = ch.starts[j + 1] if j + 1 < len(ch.starts) else np.inf
 
     def _advance(self, t: float) -> None:
-        api, fleet, lines = self.api, self.fleet, self.lines
+        fleet, lines = self.fleet, self.lines
         lanes, pos, v, missing = self._read(self.ids)
         if missing:
             kept = self._drop(missing, ["removed from the simulation (by another client?)"] * len(missing), t,
@@ -1081,7 +1081,7 @@ class NLKController(_Base):
 
     # ------------------------------------------------------------------ membership
     def _attach(self, ids, profs, t: float) -> None:
-        api, V, net, lines = self.api, self.api.vehicle, self.net, self.lines
+        V, net, lines = self.api.vehicle, self.net, self.lines
         ok_ids, ok_prof, chains, js, s_f, d_f, speeds, f2cg = [], [], [], [], [], [], [], []
         for vid, prof in zip(ids, profs):
             try:
