@@ -16,3 +16,7 @@ class ProfileError(NLKError, ValueError):
 
 class RoadError(NLKError, ValueError):
     """A reference line (lane centre polyline) cannot be used."""
+
+
+class SettingError(NLKError, ValueError):
+    """An environment setting (e.g. ``NLK_THREADS``) is invalid."""

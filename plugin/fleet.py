@@ -74,7 +74,8 @@ class Fleet:
         vehicle of every vehicle as one compiled loop (:mod:`nlk.plugin.kernel`, numba);
         ``"numpy"`` runs the reference array code of :mod:`nlk.plugin.perception`,
         :mod:`nlk.plugin.driver` and :mod:`nlk.plugin.vehicle`. Both give the same numbers
-        (to rounding, tested); the compiled one is 5-50 times faster.
+        (to rounding, tested); the compiled one is 3-10 times faster (``nlk bench core``);
+        ``NLK_THREADS`` sets its threads (:mod:`nlk.plugin.kernel`).
     """
 
     def __init__(self, lines: RoadLines, profiles: Sequence[Profile | str], line_ids: Sequence[int],
@@ -83,6 +84,9 @@ class Fleet:
         if kernel not in KERNELS:
             raise ValueError(f"Fleet: kernel must be one of {', '.join(map(repr, KERNELS))}, got {kernel!r}")
         self.kernel = kernel
+        if kernel == "compiled":
+            from . import kernel as _kernel
+            _kernel.threads()           # a bad NLK_THREADS is refused here, not mid-run
         self.lines = lines
         self.profiles = [load_profile(p) for p in profiles]
         n = len(self.profiles)
@@ -435,14 +439,14 @@ class Fleet:
         self._own(veh, "x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps")
         self._speed = v
         wpos, wshort, wextra = drv.white_plan(steps)
-        threads = numba.get_num_threads()
+        want = kernel.threads() if self.n >= kernel.PARALLEL_MIN_VEHICLES else 1
+        before = numba.get_num_threads()
         with _KERNEL_LOCK:      # numba's thread pool takes one parallel launch at a time
-            if self.n < kernel.PARALLEL_MIN_VEHICLES:
-                numba.set_num_threads(1)
+            numba.set_num_threads(min(want, numba.config.NUMBA_NUM_THREADS))
             try:
                 self._launch(kernel, steps, v, wpos, wshort, wextra)
             finally:
-                numba.set_num_threads(threads)
+                numba.set_num_threads(before)
         drv._head = (drv._head + steps) % drv._buf_len
         self.step_count += steps
 

@@ -10,10 +10,13 @@ numbers (cross-checked in ``tests/test_kernel.py``). The numpy code stays the re
 tested against.
 
 Nothing is compiled at import; the first call compiles (a few seconds) and caches the
-machine code next to this file (``cache=True``) or in ``NUMBA_CACHE_DIR``. Fleets of at
-least ``PARALLEL_MIN_VEHICLES`` vehicles share their vehicles among numba's threads
-(``NUMBA_NUM_THREADS``); smaller ones run on the calling thread (waking threads costs more
-than it saves for a few vehicles).
+machine code next to this file (``cache=True``) or in ``NUMBA_CACHE_DIR``.
+
+Threads: one by default. ``NLK_THREADS=N`` shares the vehicles of fleets of at least
+``PARALLEL_MIN_VEHICLES`` among N of numba's threads (same numbers, tested). It shortens a
+big SUMO run on an otherwise idle machine (numba's OpenMP threads spin between SUMO steps,
+so they keep a core busy), and slows parameter sweeps that already run one process per core;
+hence opt-in.
 """
 
 from __future__ import annotations
@@ -22,16 +25,11 @@ import cmath
 import math
 import os
 
-# numba's OpenMP threading layer spins its idle threads after each parallel region by
-# default (GNU OpenMP: OMP_WAIT_POLICY active), which would keep a second core busy between
-# SUMO steps for nothing; passive threads sleep. Only a default: a policy the user set wins,
-# and it only takes effect if OpenMP is not loaded yet.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-import numpy as np  # noqa: E402
-from numba import njit, prange  # noqa: E402
+import numpy as np
+from numba import njit, prange
 
 from .perception import CURVATURE_FADE, STRAIGHT_CURVATURE, TANGENT_MAX_PREVIEW_S, TANGENT_MIN_DISTANCE_M
+from .errors import SettingError
 from .road import TRACK_TOLERANCE_M
 
 # columns of RoadLines.grid_table: S X Y H K W DX DY DH DW IS K2
@@ -41,8 +39,21 @@ ANGLE_FIELDS = ("s_m", "d_m", "dpsi_rad", "kappa", "near_rad", "far_rad", "near_
                 "far_distance_m", "tangent_weight", "side", "far_s_m", "near_x_m", "near_y_m", "far_x_m",
                 "far_y_m", "ref_x_m", "ref_y_m", "ref_heading_rad")
 _PI = math.pi
-#: Fleets at least this large use numba's threads (see the module docstring).
+#: Fleets at least this large use ``NLK_THREADS`` threads (see the module docstring).
 PARALLEL_MIN_VEHICLES = 64
+
+
+def threads() -> int:
+    """The number of threads the kernel may use: ``NLK_THREADS`` (default 1)."""
+    raw = os.environ.get("NLK_THREADS", "1")
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise SettingError(f"environment NLK_THREADS={raw!r}: expected a whole number of threads >= 1 "
+                           "(unset it for one thread)")
+    return n
 
 
 @njit(cache=True, inline="always")

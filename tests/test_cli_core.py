@@ -1,5 +1,6 @@
 """The command line: simulate, network build, bench, demo; bad input exits 2 with one line."""
 
+import os
 import subprocess
 import sys
 
@@ -75,3 +76,13 @@ def test_demo(tmp_path):
     for name in ("balanced.csv", "cautious.csv", "aggressive.csv", "summary.csv", "demo.png"):
         assert (tmp_path / "d" / name).stat().st_size > 0
     assert (tmp_path / "d" / "network" / "test_highway.net.xml").exists()
+
+
+def test_bad_thread_setting_exits_with_one_line(tmp_path):
+    env = dict(os.environ, NLK_THREADS="many")
+    r = subprocess.run([sys.executable, "-m", "nlk.tools.cli", "simulate", "balanced", "-o", str(tmp_path / "x.csv")],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 2
+    assert r.stderr.strip() == ("nlk simulate: error: environment NLK_THREADS='many': expected a whole number of "
+                                "threads >= 1 (unset it for one thread)")
+    assert not (tmp_path / "x.csv").exists()

@@ -6,6 +6,7 @@ the block reads of the noise streams, and the loop rewrites of the preferred pat
 """
 
 import dataclasses
+import re
 
 import numba
 import numpy as np
@@ -13,6 +14,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from nlk.plugin import kernel
+from nlk.plugin.errors import SettingError
 from nlk.plugin.driver import CURVE_CURVATURE, DriverArray, _keyframe_curve, find_curves, smootherstep
 from nlk.plugin.fleet import Fleet
 from nlk.plugin.profiles import builtin_profiles
@@ -103,20 +105,26 @@ def test_advance_equals_single_steps():
     assert np.array_equal(one.s_m, block.s_m)
 
 
-def test_thread_count_does_not_change_the_numbers():
+def test_thread_count_does_not_change_the_numbers(monkeypatch):
     lines, a, b = _two_lane_road()
     runs = []
-    before = numba.get_num_threads()
-    try:
-        for threads in (1, before):
-            numba.set_num_threads(threads)
-            f = _fleet("compiled", lines, a, b, n=kernel.PARALLEL_MIN_VEHICLES + 16)
-            f.advance(np.full(f.n, 30.0), 200)
-            runs.append(f)
-    finally:
-        numba.set_num_threads(before)
+    for threads in ("1", str(numba.config.NUMBA_NUM_THREADS)):
+        monkeypatch.setenv("NLK_THREADS", threads)
+        f = _fleet("compiled", lines, a, b, n=kernel.PARALLEL_MIN_VEHICLES + 16)
+        f.advance(np.full(f.n, 30.0), 200)
+        runs.append(f)
     for name in STATE["vehicle"]:
         assert np.array_equal(getattr(runs[0].vehicle, name), getattr(runs[1].vehicle, name)), name
+    assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS      # restored after the call
+
+
+@pytest.mark.parametrize("raw", ["0", "two", "-3", "1.5"])
+def test_bad_thread_setting_is_refused_in_one_line(monkeypatch, raw):
+    monkeypatch.setenv("NLK_THREADS", raw)
+    lines, a, _ = _two_lane_road()
+    with pytest.raises(SettingError, match=rf"^environment NLK_THREADS='{re.escape(raw)}': expected a whole "
+                                           r"number of threads >= 1 \(unset it for one thread\)$"):
+        Fleet(lines, ["balanced"], [a])
 
 
 def test_unknown_kernel_is_refused():

@@ -14,6 +14,7 @@ for libsumo: ratio <= 1.5 at 0.1 s steps, <= 2.0 at 0.01 s.
 
 from __future__ import annotations
 
+import os
 import time
 
 from .scenario import sumo_binary
@@ -113,7 +114,7 @@ def measure(api_name: str = "libsumo", nlk: bool = True, n: int = 200, step_s: f
         api.close()
 
 
-def _pair(api_name, n, step_s, sim_s, out, repeats: int = 1) -> dict:
+def _pair(api_name, n, step_s, sim_s, out, repeats: int = 1, note: str = "") -> dict:
     """``repeats`` runs of SUMO alone and with NLK, alternated (so a change of the machine's
     load hits both alike); the figures are the medians over the repeats."""
     pairs = [(measure(api_name, False, n, step_s, sim_s), measure(api_name, True, n, step_s, sim_s))
@@ -133,9 +134,9 @@ def _pair(api_name, n, step_s, sim_s, out, repeats: int = 1) -> dict:
            "ms_per_step_sumo": base["wall_s"] / base["steps"] * 1e3,
            "ms_per_step_nlk": run["wall_s"] / run["steps"] * 1e3,
            "egos": run["egos"], "handbacks": run["handbacks"]}
-    floor = FLOORS.get(step_s) if api_name == "libsumo" else None
+    floor = FLOORS.get(step_s) if api_name == "libsumo" and not note else None
     spread = (f" (median of {len(ratios)}: {min(ratios):.2f}-{max(ratios):.2f})" if len(ratios) > 1 else "")
-    out(f"  {api_name:7s} step {step_s:<4g} s, {n} vehicles, {sim_s:g} s simulated: "
+    out(f"  {api_name:7s} step {step_s:<4g} s, {n} vehicles, {sim_s:g} s simulated{note}: "
         f"SUMO {res['ms_per_step_sumo']:7.2f} ms/step, NLK {res['ms_per_step_nlk']:7.2f} ms/step, "
         f"ratio {ratio:5.2f}{spread}" + (f" (floor <= {floor:g})" if floor else ""))
     out(f"          per vehicle-step: SUMO alone {res['sumo_us_per_vehicle_step']:6.1f} us, with NLK "
@@ -155,4 +156,19 @@ def run(quick: bool = False, out=print) -> dict:
     results = {}
     for api_name, step, sim in cases:
         results[f"{api_name}@{step:g}"] = _pair(api_name, n, step, sim, out, repeats=1 if quick else 3)
+    if not quick:
+        # the opt-in: the model core on all cores (numba's threads; see nlk.plugin.kernel)
+        import numba
+        cores = numba.config.NUMBA_NUM_THREADS
+        if cores > 1:
+            before = os.environ.get("NLK_THREADS")
+            os.environ["NLK_THREADS"] = str(cores)
+            try:
+                results[f"libsumo@0.1,threads={cores}"] = _pair("libsumo", n, 0.1, 60.0, out, repeats=3,
+                                                               note=f", NLK_THREADS={cores}")
+            finally:
+                if before is None:
+                    os.environ.pop("NLK_THREADS", None)
+                else:
+                    os.environ["NLK_THREADS"] = before
     return results

@@ -148,6 +148,7 @@ class NLKController(_Base):
                  stop_speed_mps: float = 0.5, resume_speed_mps: float = 3.0, recorder=None,
                  dt_s: float = 0.01) -> None:
         self.api = _api_module(api)
+        kernel.threads()                # a bad NLK_THREADS is refused before SUMO runs
         # libsumo: egos are read with getters; TraCI (and look-alikes): with subscriptions
         self._getters = getattr(self.api, "__name__", "") == "libsumo"
         self.seed = int(seed)
