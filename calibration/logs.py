@@ -44,9 +44,12 @@ import json
 import math
 import os
 import re
+import signal
 import socket
+import threading
 import time as _time
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
@@ -1140,6 +1143,20 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+@contextmanager
+def _signals_deferred():
+    """Hold back SIGINT and SIGTERM in the main thread for the block (POSIX); a signal that
+    arrives meanwhile is delivered, and its handler runs, when the block ends."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 class LogWriter:
     """Streaming CSV writer for long runs.
 
@@ -1380,13 +1397,16 @@ class LogWriter:
         if self.closed:
             return
         if self._pending:
-            data = b"".join(self._pending)
-            self._write_all(data)
-            self.rows_written += self._pending_rows
-            self._pending.clear()
-            self._pending_rows = 0
-            self._written_time = self._last_time
-            self._first_pending_time = None
+            # a Ctrl-C between the write and the bookkeeping would write these rows twice
+            # at close: the two happen with SIGINT/SIGTERM held back (delivered just after)
+            with _signals_deferred():
+                data = b"".join(self._pending)
+                self._write_all(data)
+                self.rows_written += self._pending_rows
+                self._pending.clear()
+                self._pending_rows = 0
+                self._written_time = self._last_time
+                self._first_pending_time = None
         now = _time.monotonic()
         if fsync or now - self._last_fsync >= self._fsync_every_s:
             os.fsync(self._fd)

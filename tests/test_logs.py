@@ -736,3 +736,33 @@ def test_cut_last_line_of_a_killed_writer_is_dropped(tmp_path):
     assert len(cut) == len(full) - 1
     p.write_bytes(raw.rstrip(b"\n"))      # complete last row, no final newline
     assert len(read_log(p)) == len(full)
+
+
+def test_ctrl_c_right_after_a_write_writes_no_row_twice(tmp_path, monkeypatch):
+    """SIGINT landing just after a block's write (before the writer notes it as written) used
+    to make close() write the block again (time going back in the log of an interrupted
+    ``nlk run``, seen once in CI): the signal now waits until the bookkeeping is done."""
+    import os as _os
+    import signal as _signal
+
+    real = LogWriter._write_all
+    fired = []
+
+    def write_then_signal(self, data):
+        real(self, data)
+        if not fired:
+            fired.append(True)
+            _os.kill(_os.getpid(), _signal.SIGINT)
+
+    p = tmp_path / "int.csv"
+    w = LogWriter(p, REQUIRED_COLUMNS, flush_every_rows=100)
+    monkeypatch.setattr(LogWriter, "_write_all", write_then_signal)     # after the header
+    with pytest.raises(KeyboardInterrupt):
+        w.append(_block(0))                 # written, then Ctrl-C
+        w.append(_block(1))
+    assert fired and w.rows_written == 100  # the interrupt came after the bookkeeping
+    w.append(_block(1))
+    w.append(_block(2))
+    w.close()
+    log = read_log(p)
+    assert len(log) == 300 and np.all(np.diff(log.time_s) > 0)
