@@ -5,10 +5,10 @@ from __future__ import annotations
 import os
 import time
 
-import numba
 import numpy as np
 
 from .fleet import KERNELS, Fleet
+from .kernel import threads as kernel_threads
 from .profiles import builtin_profiles
 
 
@@ -26,7 +26,7 @@ def run(quick: bool = False, out=print) -> dict:
     results = {}
     steps = 300 if quick else 2000
     out(f"nlk bench core: closed loop at 100 Hz on the test highway ({steps} steps per size; "
-        f"compiled kernel on {numba.get_num_threads()} threads, and the numpy reference)")
+        f"compiled kernel on {kernel_threads()} thread(s) (NLK_THREADS), and the numpy reference)")
     for kernel in KERNELS:
         for n in (1, 100, 1000):
             fleet = Fleet(road.lines, [profs[i % 3] for i in range(n)], [road.id] * n, seed=1, kernel=kernel)

@@ -439,22 +439,25 @@ class Fleet:
         self._own(veh, "x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps")
         self._speed = v
         wpos, wshort, wextra = drv.white_plan(steps)
-        want = kernel.threads() if self.n >= kernel.PARALLEL_MIN_VEHICLES else 1
-        before = numba.get_num_threads()
-        with _KERNEL_LOCK:      # numba's thread pool takes one parallel launch at a time
-            numba.set_num_threads(min(want, numba.config.NUMBA_NUM_THREADS))
-            try:
-                self._launch(kernel, steps, v, wpos, wshort, wextra)
-            finally:
-                numba.set_num_threads(before)
+        want = min(kernel.threads(), numba.config.NUMBA_NUM_THREADS) if self.n >= kernel.PARALLEL_MIN_VEHICLES else 1
+        if want == 1:
+            self._launch(kernel.advance, steps, v, wpos, wshort, wextra)
+        else:
+            before = numba.get_num_threads()
+            with _KERNEL_LOCK:      # numba's thread pool takes one parallel launch at a time
+                numba.set_num_threads(want)
+                try:
+                    self._launch(kernel.advance_parallel, steps, v, wpos, wshort, wextra)
+                finally:
+                    numba.set_num_threads(before)
         drv._head = (drv._head + steps) % drv._buf_len
         self.step_count += steps
 
-    def _launch(self, kernel, steps, v, wpos, wshort, wextra) -> None:
+    def _launch(self, advance, steps, v, wpos, wshort, wextra) -> None:
         """The kernel call itself: every array of the loop, in the kernel's order."""
         lines, drv, veh = self.lines, self.driver, self.vehicle
         p = veh._p
-        kernel.advance(
+        advance(
             steps, self.step_count, self.dt_s, v, 1.0 / lines.spacing_m,
             lines.grid_table, lines.edge_table, lines.offset, lines.count, lines.length, lines._inv_ds,
             lines.spacing_m, lines._cap, _PERCEPTION_U,

@@ -24,6 +24,7 @@ from __future__ import annotations
 import cmath
 import math
 import os
+import types
 
 import numpy as np
 from numba import njit, prange
@@ -317,8 +318,7 @@ def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
     Bd[i, 1] = dt * (S * M10 * B0 + (Cr + S * N11) * B1)
 
 
-@njit(cache=True, parallel=True)
-def advance(nsub, step_count, dt, v, spacing_inv,
+def _advance(nsub, step_count, dt, v, spacing_inv,
             G, E, off, cnt, length, inv_ds, ds, cap, U,
             line, near_distance, far_preview, far_anticipation, path_lead, ff_time, ff_gain, steer_gain,
             perception_every, perception_noise, offset_cap, inattentive, any_hold, any_extra,
@@ -330,13 +330,17 @@ def advance(nsub, step_count, dt, v, spacing_inv,
             Ad, Bd, v_cached, mass, inertia, cf, cr, kin_speed, lf_m, lr_m,
             x_m, y_m, yaw_rad, beta_rad, yaw_rate):
     """``nsub`` closed-loop steps of every vehicle (Fleet.step ``nsub`` times at speeds ``v``);
-    every state array is updated in place. The vehicles are independent and shared among
-    numba's threads (``numba.set_num_threads``): the same numbers with any number of threads."""
+    every state array is updated in place. The vehicles are independent: :func:`advance`
+    runs them one after the other, :func:`advance_parallel` shares them among numba's
+    threads, with the same numbers."""
     n2 = cnt - 2
     blen = buf.shape[1]
-    for i in prange(s_m.shape[0]):
-        gs = np.empty(4, np.int64)
-        scratch = np.empty((4, 4))
+    n = s_m.shape[0]
+    gs_all = np.empty((n, 4), np.int64)        # work space, one row per vehicle (no allocation
+    scratch_all = np.empty((n, 4, 4))          # per vehicle inside the loop)
+    for i in prange(n):
+        gs = gs_all[i]
+        scratch = scratch_all[i]
         vi = v[i]
         vk = max(vi, kin_speed[i])
         if vk != v_cached[i]:       # the exact ZOH of the lateral model at this speed
@@ -428,6 +432,20 @@ def advance(nsub, step_count, dt, v, spacing_inv,
             beta_rad[i] = b1
             yaw_rate[i] = r1
             s_m[i] = s_m[i] + vi * dt
+
+
+def _twin(fn, name):
+    """``fn`` under another name (its own numba cache entry: the cache is keyed by name)."""
+    twin = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = name
+    twin.__doc__ = fn.__doc__
+    return twin
+
+
+#: the closed loop, one vehicle after the other (``prange`` is ``range`` here)
+advance = njit(cache=True)(_twin(_advance, "advance"))
+#: the same loop with the vehicles shared among numba's threads
+advance_parallel = njit(cache=True, parallel=True)(_twin(_advance, "advance_parallel"))
 
 
 @njit(cache=True)
