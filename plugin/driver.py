@@ -257,6 +257,13 @@ def _keyframe_curve(s, keys):
     return out
 
 
+def in_lane_limit_m(width_m, body_width_m, edge_margin_m):
+    """Largest lateral offset (m, either side) at which the body keeps ``edge_margin_m`` inside
+    the edges of a lane of width ``width_m`` (negative when the lane is too narrow for that);
+    array-friendly in all three arguments."""
+    return 0.5 * np.asarray(width_m, float) - 0.5 * np.asarray(body_width_m, float) - edge_margin_m
+
+
 def path_limits(width_m, path: PathParams, body_width_m: float = 1.8, left_clearance_m: float = 0.0,
                 right_clearance_m: float = 0.0):
     """Lowest and highest lateral offset (m) the preferred path may take.
@@ -265,7 +272,7 @@ def path_limits(width_m, path: PathParams, body_width_m: float = 1.8, left_clear
     ``lane_line_crossing_m`` where there is room beyond it (an adjacent lane in the same
     direction).
     """
-    base = 0.5 * np.asarray(width_m, float) - 0.5 * body_width_m - path.edge_margin_m
+    base = in_lane_limit_m(width_m, body_width_m, path.edge_margin_m)
     upper = np.maximum(base + min(path.lane_line_crossing_m, left_clearance_m), 0.0)
     lower = -np.maximum(base + min(path.lane_line_crossing_m, right_clearance_m), 0.0)
     return lower, upper
@@ -386,39 +393,29 @@ class DriverArray:
         self._chunk_pos = pos + 1
         return w
 
-    def white_block(self, steps: int) -> np.ndarray:
-        """The next ``steps`` white-noise samples of every vehicle's stream, shape (N, steps, 2):
-        the samples ``steps`` calls of :meth:`_white` would give."""
-        pos, short, extra = self.white_plan(steps)
-        out = self._chunk[self._cols[:, None], np.minimum(pos[:, None] + np.arange(steps), _NOISE_CHUNK - 1)]
-        rows = np.flatnonzero(short >= 0)
-        out[rows] = extra[short[rows]]
-        return out
-
     def white_plan(self, steps: int):
         """Take the next ``steps`` white-noise samples of every stream without copying them.
 
         Returns ``(pos, short, extra)``: vehicle i's samples are ``_chunk[i, pos[i] + k]``
         (k < steps) when ``short[i] < 0`` (those rows of ``_chunk`` are left as they are),
         else ``extra[short[i], k]`` (its chunk ran out on the way and was refilled; ``extra``
-        has shape (M, steps, 2)). The stream positions
-        advance by ``steps`` as after ``steps`` calls of :meth:`_white`.
+        has shape (M, steps, 2)). The stream positions advance by ``steps`` as after ``steps``
+        calls of :meth:`_white`.
         """
         pos = self._chunk_pos.copy()
         short = np.full(self.n, -1, dtype=np.int64)
         need = np.flatnonzero(pos + steps > _NOISE_CHUNK)
         extra = np.zeros((len(need), steps, 2))
-        if len(need):
-            for r, i in enumerate(need):
-                got = max(_NOISE_CHUNK - int(pos[i]), 0)
-                extra[r, :got] = self._chunk[i, _NOISE_CHUNK - got:]
-                while got < steps:      # new chunks, as _white draws them when one runs out
-                    self._rngs[i].standard_normal(out=self._chunk[i])
-                    take = min(_NOISE_CHUNK, steps - got)
-                    extra[r, got:got + take] = self._chunk[i, :take]
-                    got += take
-                    self._chunk_pos[i] = take
-                short[i] = r
+        for r, i in enumerate(need):
+            got = max(_NOISE_CHUNK - int(pos[i]), 0)
+            extra[r, :got] = self._chunk[i, _NOISE_CHUNK - got:]
+            while got < steps:      # new chunks, as _white draws them when one runs out
+                self._rngs[i].standard_normal(out=self._chunk[i])
+                take = min(_NOISE_CHUNK, steps - got)
+                extra[r, got:got + take] = self._chunk[i, :take]
+                got += take
+                self._chunk_pos[i] = take
+            short[i] = r
         ok = short < 0
         self._chunk_pos[ok] = pos[ok] + steps
         return pos, short, extra

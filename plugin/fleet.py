@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .driver import DriverArray, path_limits, preferred_offset, smootherstep
+from .driver import DriverArray, in_lane_limit_m, path_limits, preferred_offset, smootherstep
 from .perception import _U as _PERCEPTION_U
 from .perception import Angles, perceive, wrap_angle
 from .profiles import Profile, load_profile
@@ -108,10 +108,7 @@ class Fleet:
         self.far_preview = P["far_preview_s"]
         self.far_anticipation = P["far_anticipation"]
         self._path_lead = np.array([p.path.lead_s for p in self.profiles])
-        #: half the body width plus the path's edge margin (m): the preferred path keeps the
-        #: body inside a lane of width w while its offset is within w / 2 minus this
-        self.inside_margin_m = np.array([0.5 * v.width_m + p.path.edge_margin_m
-                                         for p, v in zip(self.profiles, self.vehicle_params)]).reshape(n)
+        self._edge_margin = np.array([p.path.edge_margin_m for p in self.profiles]).reshape(n)
         self._ff_gain = P["feedforward_gain"]
         self._ff_time = P["feedforward_time_s"]
         # steady cornering: delta = (L + K v^2) kappa; store L and K per vehicle
@@ -188,6 +185,11 @@ class Fleet:
         off, cnt = self._path_off[idx], self._path_cnt[idx]
         j = np.minimum(np.maximum(np.rint(np.asarray(s_m) * (1.0 / self.lines.spacing_m)).astype(int), 0), cnt - 1)
         return off + j
+
+    def in_lane_limit_m(self, width_m, idx) -> np.ndarray:
+        """Largest offset (m, >= 0) at which vehicles ``idx`` keep their path's edge margin
+        inside lanes of width ``width_m`` (see :func:`nlk.plugin.driver.in_lane_limit_m`)."""
+        return np.maximum(in_lane_limit_m(width_m, self.vehicle._p["width_m"][idx], self._edge_margin[idx]), 0.0)
 
     def preferred_offset_at(self, s_m, idx=None) -> np.ndarray:
         """Preferred offset d* (m) of vehicles ``idx`` (default all) at arc lengths ``s_m``."""
@@ -291,7 +293,7 @@ class Fleet:
         return np.where(self._extra_from[idx] != 0.0, np.maximum(left, 0.0), 0.0)
 
     # ------------------------------------------------------------------ membership
-    _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "inside_margin_m",
+    _ARRAYS = ("line", "near_distance", "far_preview", "far_anticipation", "_path_lead", "_edge_margin",
                "perception_every",
                "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m", "_ff_gain", "_ff_time",
                "inattentive",
@@ -458,7 +460,7 @@ class Fleet:
         lines, drv, veh = self.lines, self.driver, self.vehicle
         p = veh._p
         advance(
-            steps, self.step_count, self.dt_s, v, 1.0 / lines.spacing_m,
+            steps, self.step_count, self.dt_s, v,
             lines.grid_table, lines.edge_table, lines.offset, lines.count, lines.length, lines._inv_ds,
             lines.spacing_m, lines._cap, _PERCEPTION_U,
             self.line, self.near_distance, self.far_preview, self.far_anticipation, self._path_lead,

@@ -144,8 +144,8 @@ def _project_tracked(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s0):
 
 
 @njit(cache=True)
-def _path_index(s, spacing_inv, p_off, p_cnt):
-    j = int(np.rint(s * spacing_inv))
+def _path_index(s, inv_ds, p_off, p_cnt):
+    j = int(np.rint(s * inv_ds))
     return p_off + min(max(j, 0), p_cnt - 1)
 
 
@@ -161,11 +161,17 @@ def _extra(s, e_from, e_s0, e_len):
     return e_from * (1.0 - _smootherstep(u))
 
 
+@njit(cache=True, inline="always")
+def _sample(base, last, s, dmin, dmax, U, j, inv_ds):
+    """Grid index of tangent-search sample j (RoadLines.grid_index of s + the j-th distance)."""
+    return base + min(max(int(np.rint((s + (dmin + (dmax - dmin) * U[j])) * inv_ds)), 0), last)
+
+
 @njit(cache=True)
 def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
                   line, x, y, yaw, s_hint, Dn, Tp, ang, gs, scratch):
     """perception.perceive for vehicle i; writes row i of ``ang`` (columns ANGLE_FIELDS).
-    ``gs`` (int, 4) and ``scratch`` (4, 4) are work space."""
+    ``gs`` (int, 3) and ``scratch`` (4, 3) are work space."""
     ln = line[i]
     s, d = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, ln, x, y, s_hint)
     dmin = TANGENT_MIN_DISTANCE_M
@@ -195,10 +201,9 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
     base = off[ln]
     last = cnt[ln] - 1
     block = int(side + 1.0) * cap
-    inv = 1.0 / ds
     jbest, best, ahead = 0, np.inf, True
     for j in range(nc):
-        g = base + min(max(int(np.rint((s + (dmin + (dmax - dmin) * U[j])) * inv)), 0), last)
+        g = _sample(base, last, s, dmin, dmax, U, j, inv_ds)
         ddx, ddy = E[g + block, 0] - x, E[g + block, 1] - y
         fw = ddx * cyaw + ddy * syaw
         if not fw > 0.0:
@@ -210,15 +215,14 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
     if not ahead:       # a sample beside or behind (a hairpin): compare bearings
         jbest, best = 0, np.inf
         for j in range(nc):
-            g = base + min(max(int(np.rint((s + (dmin + (dmax - dmin) * U[j])) * inv)), 0), last)
+            g = _sample(base, last, s, dmin, dmax, U, j, inv_ds)
             ddx, ddy = E[g + block, 0] - x, E[g + block, 1] - y
             val = side * math.atan2(ddy * cyaw - ddx * syaw, ddx * cyaw + ddy * syaw)
             if val < best:
                 best, jbest = val, j
     jc = min(max(jbest, 1), nc - 2)
-    for m in range(4):      # the samples jc - 1 .. jc + 1 (and jc + 2, unused) again
-        jj = min(jc - 1 + m, nc - 1)
-        g = base + min(max(int(np.rint((s + (dmin + (dmax - dmin) * U[jj])) * inv)), 0), last)
+    for m in range(3):      # the samples jc - 1 .. jc + 1 again
+        g = _sample(base, last, s, dmin, dmax, U, jc - 1 + m, inv_ds)
         gs[m] = g
         scratch[2, m], scratch[3, m] = E[g + block, 0], E[g + block, 1]
         ddx, ddy = scratch[2, m] - x, scratch[3, m] - y
@@ -318,7 +322,7 @@ def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
     Bd[i, 1] = dt * (S * M10 * B0 + (Cr + S * N11) * B1)
 
 
-def _advance(nsub, step_count, dt, v, spacing_inv,
+def _advance(nsub, step_count, dt, v,
             G, E, off, cnt, length, inv_ds, ds, cap, U,
             line, near_distance, far_preview, far_anticipation, path_lead, ff_time, ff_gain, steer_gain,
             perception_every, perception_noise, offset_cap, inattentive, any_hold, any_extra,
@@ -336,8 +340,8 @@ def _advance(nsub, step_count, dt, v, spacing_inv,
     n2 = cnt - 2
     blen = buf.shape[1]
     n = s_m.shape[0]
-    gs_all = np.empty((n, 4), np.int64)        # work space, one row per vehicle (no allocation
-    scratch_all = np.empty((n, 4, 4))          # per vehicle inside the loop)
+    gs_all = np.empty((n, 3), np.int64)        # work space, one row per vehicle (no allocation
+    scratch_all = np.empty((n, 4, 3))          # per vehicle inside the loop)
     for i in prange(n):
         gs = gs_all[i]
         scratch = scratch_all[i]
@@ -361,9 +365,9 @@ def _advance(nsub, step_count, dt, v, spacing_inv,
                 wnd = wander[i]
                 po, pc = p_off[i], p_cnt[i]
                 clo, chi = offset_cap[i, 0], offset_cap[i, 1]
-                j = _path_index(s_here, spacing_inv, po, pc)
+                j = _path_index(s_here, inv_ds, po, pc)
                 d_here = min(max(path_grid[j] + wnd, max(path_lower[j], clo)), min(path_upper[j], chi))
-                j = _path_index(s_near, spacing_inv, po, pc)
+                j = _path_index(s_near, inv_ds, po, pc)
                 d_near = min(max(path_grid[j] + wnd, max(path_lower[j], clo)), min(path_upper[j], chi))
                 if any_extra:
                     d_here = d_here + _extra(s_here, e_from[i], e_s0[i], e_len[i])
@@ -376,7 +380,7 @@ def _advance(nsub, step_count, dt, v, spacing_inv,
                 far_p = _wrap(math.atan2(a[15] - py, a[14] - px) - yaw_p)
                 desired_offset[i] = d_here
                 s_ff = s + ff_time[i] * vi
-                kp = path_kappa[_path_index(s_ff, spacing_inv, po, pc)]
+                kp = path_kappa[_path_index(s_ff, inv_ds, po, pc)]
                 if any_extra:
                     h2 = ff_span
                     kp = kp + (_extra(s_ff + h2, e_from[i], e_s0[i], e_len[i])

@@ -176,19 +176,18 @@ def test_noise_blocks_are_the_stream_step_by_step():
         return DriverArray([profs[i % 3].driver for i in range(6)], [16.0] * 6, [500.0] * 6, [800.0] * 6,
                            0.01, 3, [f"k{i}" for i in range(6)])
 
-    one, blk, plan = drivers(), drivers(), drivers()
+    one, plan = drivers(), drivers()
     chunk = one._chunk.shape[1]
-    for d in (one, blk, plan):           # every phase of running out, including exhausted
+    for d in (one, plan):                # every phase of running out, including exhausted
         d._chunk_pos = np.array([0, chunk - 30, chunk - 10, chunk - 1, chunk, 5])
     for steps in (10, 7, 1, 30, chunk + 3, 3 * chunk + 5, 3):
         want = np.stack([one._white() for _ in range(steps)], axis=1)
-        assert np.array_equal(blk.white_block(steps), want), steps
         pos, short, extra = plan.white_plan(steps)
         got = np.empty_like(want)
         for i in range(6):
             got[i] = extra[short[i]] if short[i] >= 0 else plan._chunk[i, pos[i]:pos[i] + steps]
         assert np.array_equal(got, want), steps
-        assert np.array_equal(one._chunk_pos, blk._chunk_pos) and np.array_equal(one._chunk_pos, plan._chunk_pos)
+        assert np.array_equal(one._chunk_pos, plan._chunk_pos)
 
 
 def _find_curves_loop(s, kappa, smooth_m=20.0, threshold=CURVE_CURVATURE):

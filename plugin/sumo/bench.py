@@ -7,9 +7,10 @@ same seed, same demand, in the same run (libsumo allows one simulation at a time
 closed before the next starts). Figures: wall time per SUMO step, the ratio NLK / SUMO, and
 the cost per vehicle and step (µs), split into SUMO, the adapter (Python loops over SUMO
 getters and setters, chains) and the model core (``Fleet.step``). Then the same through
-TraCI (socket, a ``sumo`` process). Each case runs SUMO alone and with NLK three times, alternated,
-and reports the median ratio (the machine's load drifts). Prints figures, no pass/fail; the floors (issue 3) are
-for libsumo: ratio <= 1.5 at 0.1 s steps, <= 2.0 at 0.01 s.
+TraCI (socket, a ``sumo`` process), and libsumo at 0.1 s with ``NLK_THREADS`` set to the
+number of cores. Each case runs SUMO alone and with NLK three times, alternated, and reports
+the median ratio (the machine's load drifts). Prints figures, no pass/fail; the floors
+(issue 3) are for libsumo: ratio <= 1.5 at 0.1 s steps, <= 2.0 at 0.01 s.
 """
 
 from __future__ import annotations

@@ -61,12 +61,12 @@ _LCA_TRACI = 512
 # gap acceptance (times SUMO's secure gap): a lane change starts with 15 % more, and goes on
 # (is not aborted, crosses the lane line) with at least 90 %: SUMO's Krauss follower brakes
 # harder than its comfortable deceleration only below about that at 0.1 s steps
+_START_GAP_FACTOR = 1.15
+_GO_GAP_FACTOR = 0.9
 #: Fractional part of the golden ratio: spreads the egos' glance phases evenly.
 _GOLDEN = 0.6180339887498949
-_START_GAP_FACTOR = 1.15
 #: An ego whose front is further than max(lane width, this) from its lane centre has left it (m).
 LEFT_LANE_MIN_M = 3.0
-_GO_GAP_FACTOR = 0.9
 # per-ego arrays of the controller, parallel to the fleet
 _PER_EGO = ("_j", "_sj", "_base", "_f2cg", "_changing", "_lc_dir", "_urgent", "_cooldown", "_intent_since",
             "speed_mps", "_sline", "_sstart", "_sfac", "_jlo", "_jhi", "_written", "_room_until")
@@ -168,14 +168,13 @@ class NLKController(_Base):
         self.intent_hz = float(intent_hz)
         self.accept_headway_s = float(accept_headway_s)
         self._gap_range_m = 200.0
-        self._read_now = ([], [], [], [])   # this step's (ids, lane positions, speeds, missing rows)
-        self._pos_of: dict | None = {}  # lookups built from it when first needed
-        self._spd_of: dict | None = {}
+        self._pos_of: dict = {}         # this step's lane position of each ego (m)
+        self._spd_of: dict = {}         # this step's speed of each ego (m/s)
         self._occupied: dict = {}       # this step's [(id, lane position)] per lane, as asked
         self._vinfo_cache: dict = {}    # id -> (length, minGap, decel), dropped on arrival
         self._watch_every = 1
         if lateral_tolerance_m is None:
-            lateral_tolerance_m = 0.0 if getattr(self.api, "__name__", "") == "libsumo" else 0.01
+            lateral_tolerance_m = 0.0 if self._getters else 0.01
         self.lateral_tolerance_m = float(lateral_tolerance_m)
         self._intent_rate = 1.0
         self._persist_s = 0.3
@@ -388,10 +387,11 @@ class NLKController(_Base):
             lanes = [r[_VAR_LANE_ID] for r in rs]
             pos_l = [r[_VAR_LANEPOSITION] for r in rs]
             spd_l = [r[_VAR_SPEED] for r in rs]
-        # the egos' positions and speeds of this step, for the gap checks (no further call;
-        # the lookups are built by the first check of the step)
-        self._read_now = (ids, pos_l, spd_l, missing)
-        self._pos_of = self._spd_of = None
+        # the egos' positions and speeds of this step, for the gap checks (no further call)
+        self._pos_of = dict(zip(ids, pos_l))
+        self._spd_of = dict(zip(ids, spd_l))
+        for i in missing:
+            del self._pos_of[ids[i]], self._spd_of[ids[i]]
         return lanes, np.array(pos_l, float), np.array(spd_l, float), missing
 
     def _drop(self, rows, reasons, t, lanes, *arrays):
@@ -639,8 +639,7 @@ class NLKController(_Base):
             return
         v = self.speed_mps[idx]
         dstar = fleet.preferred_offset_at(fleet.s_m[idx] + fleet._path_lead[idx] * v, idx)
-        width = kernel.frame(self.lines, fleet.line[idx], fleet.s_m[idx])[4]
-        inside = np.maximum(0.5 * width - fleet.inside_margin_m[idx], 0.0)
+        inside = fleet.in_lane_limit_m(self.lines.width_at(fleet.line[idx], fleet.s_m[idx]), idx)
         cap = fleet.offset_cap_m
         over = np.abs(dstar) > inside
         cap[idx[~over]] = (-np.inf, np.inf)         # the path stays in the lane: no cap
@@ -668,16 +667,19 @@ class NLKController(_Base):
         step; egos' positions from this step's read)."""
         here = self._occupied.get(lane_id)
         if here is None:
-            pos_of = self._step_lookups()[0]
-            V = self.api.vehicle
-            here = self._occupied[lane_id] = [
-                (nid, float(pos_of[nid]) if nid in pos_of else float(V.getLanePosition(nid)))
-                for nid in self.api.lane.getLastStepVehicleIDs(lane_id)]
+            here = self._occupied[lane_id] = [(nid, self._lane_pos(nid))
+                                              for nid in self.api.lane.getLastStepVehicleIDs(lane_id)]
         return here
 
-    def _lane_change_intents(self, t: float, lanes, pos, glance=None) -> list:
+    def _lane_pos(self, vid: str) -> float:
+        """Lane position of a vehicle (m): an ego's from this step's read (no call)."""
+        x = self._pos_of.get(vid)
+        return float(x) if x is not None else float(self.api.vehicle.getLanePosition(vid))
+
+    def _lane_change_intents(self, t: float, lanes, pos, glance) -> list:
         """Start the lane changes SUMO wants (or that were requested); returns the egos handed
-        back because there is no room left to change lanes as a person would.
+        back because there is no room left to change lanes as a person would. ``glance``
+        (bool per ego, :meth:`_glance_due`): the egos that read SUMO's wishes this step.
 
         Strategic changes (the route needs another lane) start at once; their duration shrinks
         with the distance left (``n`` changes must fit with the driver's preview lead before the
@@ -689,8 +691,6 @@ class NLKController(_Base):
         start_idx, start_chain, start_dur, give_up, why = [], [], [], [], []
         # SUMO's lane-change wishes are read at about intent_hz per vehicle (staggered), as a
         # person glances at the mirrors: reading them every step costs two calls per vehicle
-        if glance is None:
-            glance = self._glance_due(self.counters["steps"])
         due = glance & (t >= self._cooldown) & ~self._changing
         cand = np.flatnonzero(due).tolist()
         if self._requests:
@@ -818,13 +818,7 @@ class NLKController(_Base):
         V, net = self.api.vehicle, self.net
         vid = self.ids[i]
         rng = self._gap_range_m
-        pos_of = self._step_lookups()[0]
-
-        def lane_pos(nid):      # egos' positions were read this step (no call)
-            x = pos_of.get(nid)
-            return float(x) if x is not None else float(V.getLanePosition(nid))
-
-        on = self._lane_vehicles
+        on, lane_pos = self._lane_vehicles, self._lane_pos
 
         try:
             p = lane_pos(vid)
@@ -882,17 +876,9 @@ class NLKController(_Base):
         return ""
 
     def _speed_of(self, vid: str) -> float:
-        x = self._step_lookups()[1].get(vid)
+        """Speed of a vehicle (m/s): an ego's from this step's read (no call)."""
+        x = self._spd_of.get(vid)
         return float(x) if x is not None else float(self.api.vehicle.getSpeed(vid))
-
-    def _step_lookups(self) -> tuple:
-        """({id: lane position}, {id: speed}) of the egos as read this step."""
-        if self._pos_of is None:
-            ids, pos_l, spd_l, missing = self._read_now
-            gone = {ids[i] for i in missing}
-            self._pos_of = {v: p for v, p in zip(ids, pos_l) if v not in gone}
-            self._spd_of = {v: x for v, x in zip(ids, spd_l) if v not in gone}
-        return self._pos_of, self._spd_of
 
     def _vinfo(self, vid: str) -> tuple:
         """(length, minGap, decel) of a vehicle, cached until it arrives (each is a round trip
@@ -948,9 +934,8 @@ class NLKController(_Base):
         ``slowDown`` at up to 3 m/s^2), as a person who aborts an overtaking does."""
         V = self.api.vehicle
         vid, lane = self.ids[i], self._slane[i]
+        p, v = self._lane_pos(vid), float(self.speed_mps[i])
         try:
-            p = float(V.getLanePosition(vid))
-            v = float(V.getSpeed(vid))
             ahead = [(x, nid) for nid, x in self._lane_vehicles(lane) if nid != vid and x > p]
             if not ahead:
                 return
@@ -1057,8 +1042,7 @@ class NLKController(_Base):
             return
         # on junction lanes with foes the body is kept inside the lane (SUMO's conflict model)
         slane = self._slane
-        on_junction = ([k for k, ln in enumerate(slane) if ln[:1] == ":"] if len(idx) == self._n else
-                       [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"])
+        on_junction = [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"]
         if on_junction:
             net, vps = self.net, self.fleet.vehicle_params
             for k in on_junction:
