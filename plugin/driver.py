@@ -447,13 +447,13 @@ class DriverArray:
         out.n = len(idx)
         out.P = {k: v[idx] for k, v in self.P.items()}
         out._gains()
-        for name in self._ARRAYS:
-            setattr(out, name, getattr(self, name)[idx].copy())
+        for name in self._ARRAYS:       # (indexing with an index array copies)
+            setattr(out, name, getattr(self, name)[idx])
         for name in self._LISTS:
             setattr(out, name, [getattr(self, name)[i] for i in idx])
         out._buf_len = self._buf_len
-        out._buf = self._delay_line(self._buf_len)[idx].copy()
-        out._head = 0
+        out._buf = self._buf[idx]       # the rows of idx, the head shared as before
+        out._head = self._head
         out._cols = np.arange(out.n)
         return out
 

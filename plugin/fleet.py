@@ -23,6 +23,8 @@ from .vehicle import VehicleFleet, VehicleParams, lateral_matrices
 
 
 _KERNEL_LOCK = threading.Lock()
+#: no rows (the kernel's ``rows`` when every vehicle steps; empty, so nothing can change it)
+_NO_ROWS = np.zeros(0, np.int64)
 
 #: The implementations of :meth:`Fleet.step` (see the ``kernel`` parameter).
 KERNELS = ("compiled", "numpy")
@@ -262,7 +264,10 @@ class Fleet:
         # the ramp starts where the driver's path preview looks now, so all of it is seen
         self._extra_s0[idx] = s + self._path_lead[idx] * self._speed[idx]
         self._extra_len[idx] = np.maximum(float(duration_s) * self._speed[idx], 1.0)
-        self._perceive(idx, self._speed[idx])
+        if self.kernel == "compiled" and self.angles is not None:
+            self._perceive_compiled(idx)
+        else:
+            self._perceive(idx, self._speed[idx])
 
     def switch_line(self, idx, new_line_ids) -> None:
         """Re-reference vehicles to other lines of the SAME lane (e.g. a line extended
@@ -319,14 +324,16 @@ class Fleet:
     def remove(self, idx) -> None:
         """Drop vehicles ``idx`` from the fleet (the others keep their state and order)."""
         keep = np.setdiff1d(np.arange(self.n), np.asarray(idx, int))
-        for name in self._ARRAYS:
-            setattr(self, name, getattr(self, name)[keep].copy())
+        for name in self._ARRAYS:       # (indexing with an index array copies)
+            setattr(self, name, getattr(self, name)[keep])
         for name in self._LISTS:
             setattr(self, name, [getattr(self, name)[i] for i in keep])
         self.vehicle = self.vehicle.take(keep)
         self.driver = self.driver.take(keep)
-        if self.angles is not None:
-            self.angles = Angles(**{k: v[keep].copy() for k, v in vars(self.angles).items()})
+        if self.angles is not None and self.angles is getattr(self, "_ang_view", None):
+            self._angle_table(self._ang[keep])     # the kernel's table, its rows kept
+        elif self.angles is not None:
+            self.angles = Angles(**{k: v[keep] for k, v in vars(self.angles).items()})
         self.n = len(keep)
         self._refresh(keep)
 
@@ -429,17 +436,8 @@ class Fleet:
 
         from . import kernel
 
-        drv, veh = self.driver, self.vehicle
-        if self.angles is not getattr(self, "_ang_view", None):
-            # the angles were set by the numpy code (place, change_line): the kernel's table
-            # takes them over and the Angles fields become views of its columns
-            self._ang = np.column_stack([getattr(self.angles, f) for f in kernel.ANGLE_FIELDS]).astype(float)
-            self._ang_view = Angles(*(self._ang[:, c] for c in range(len(kernel.ANGLE_FIELDS))))
-            self.angles = self._ang_view
-        self._own(self, "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m")
-        self._own(drv, "integral", "delta_f", "noise", "wander_m")
-        self._own(veh, "x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps")
-        self._speed = v
+        drv = self.driver
+        self._kernel_ready(v)
         wpos, wshort, wextra = drv.white_plan(steps)
         want = min(kernel.threads(), numba.config.NUMBA_NUM_THREADS) if self.n >= kernel.PARALLEL_MIN_VEHICLES else 1
         if want == 1:
@@ -455,12 +453,43 @@ class Fleet:
         drv._head = (drv._head + steps) % drv._buf_len
         self.step_count += steps
 
-    def _launch(self, advance, steps, v, wpos, wshort, wextra) -> None:
+    def _kernel_ready(self, v: np.ndarray) -> None:
+        """Put the state where the compiled kernel writes it in place: the angles as one table
+        (set by the numpy code in ``place``: the kernel's table takes them over and the Angles
+        fields become views of its columns) and the state arrays contiguous of their own."""
+        from . import kernel
+
+        if self.angles is not getattr(self, "_ang_view", None):
+            self._angle_table(np.column_stack([getattr(self.angles, f) for f in kernel.ANGLE_FIELDS]))
+        self._own(self, "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m")
+        self._own(self.driver, "integral", "delta_f", "noise", "wander_m")
+        self._own(self.vehicle, "x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps")
+        self._speed = v
+
+    def _angle_table(self, table: np.ndarray) -> None:
+        """Make ``table`` (N, len(kernel.ANGLE_FIELDS)) the kernel's angle table and the Angles
+        fields views of its columns."""
+        self._ang = np.ascontiguousarray(table, dtype=float)
+        self._ang_view = Angles(*(self._ang[:, c] for c in range(self._ang.shape[1])))
+        self.angles = self._ang_view
+
+    def _perceive_compiled(self, idx: np.ndarray) -> None:
+        """:meth:`_perceive` of vehicles ``idx`` at their current speeds, by the kernel (its
+        perception step alone; the noise streams are not read)."""
+        from . import kernel
+
+        self._kernel_ready(self._speed)
+        n = self.n
+        no_noise = (np.zeros(n, np.int64), np.full(n, -1, np.int64), np.zeros((0, 1, 2)))
+        self._launch(kernel.advance, 1, self._speed, *no_noise,
+                     rows=np.ascontiguousarray(idx, dtype=np.int64), perceive_now=True)
+
+    def _launch(self, advance, steps, v, wpos, wshort, wextra, rows=_NO_ROWS, perceive_now=False) -> None:
         """The kernel call itself: every array of the loop, in the kernel's order."""
         lines, drv, veh = self.lines, self.driver, self.vehicle
         p = veh._p
         advance(
-            steps, self.step_count, self.dt_s, v,
+            steps, self.step_count, self.dt_s, v, rows, perceive_now,
             lines.grid_table, lines.edge_table, lines.offset, lines.count, lines.length, lines._inv_ds,
             lines.spacing_m, lines._cap, _PERCEPTION_U,
             self.line, self.near_distance, self.far_preview, self.far_anticipation, self._path_lead,
@@ -507,10 +536,16 @@ class Fleet:
         A vehicle that fails this must not be placed in SUMO; the adapter hands it back to
         SUMO's own model and removes it from the fleet.
         """
+        from .kernel import SANE_BETA_RAD, SANE_YAW_RATE_RADPS, healthy
+
         veh, drv = self.vehicle, self.driver
-        ok = np.isfinite(veh.x_m) & np.isfinite(veh.y_m) & np.isfinite(veh.yaw_rad)
-        ok &= np.isfinite(veh.beta_rad) & np.isfinite(veh.yaw_rate_radps) & np.isfinite(drv.delta_f)
-        ok &= np.isfinite(self.d_m) & (np.abs(veh.beta_rad) < 0.5) & (np.abs(veh.yaw_rate_radps) < 5.0)
+        state = (veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps, drv.delta_f, self.d_m)
+        if self.kernel == "compiled":
+            ok = np.empty(self.n, bool)
+            healthy(*(np.ascontiguousarray(a, dtype=float) for a in state), ok)
+            return ok
+        ok = np.isfinite(np.vstack(state)).all(axis=0)
+        ok &= (np.abs(veh.beta_rad) < SANE_BETA_RAD) & (np.abs(veh.yaw_rate_radps) < SANE_YAW_RATE_RADPS)
         return ok
 
     @property

@@ -322,7 +322,7 @@ def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
     Bd[i, 1] = dt * (S * M10 * B0 + (Cr + S * N11) * B1)
 
 
-def _advance(nsub, step_count, dt, v,
+def _advance(nsub, step_count, dt, v, rows, perceive_now,
             G, E, off, cnt, length, inv_ds, ds, cap, U,
             line, near_distance, far_preview, far_anticipation, path_lead, ff_time, ff_gain, steer_gain,
             perception_every, perception_noise, offset_cap, inattentive, any_hold, any_extra,
@@ -334,7 +334,8 @@ def _advance(nsub, step_count, dt, v,
             Ad, Bd, v_cached, mass, inertia, cf, cr, kin_speed, lf_m, lr_m,
             x_m, y_m, yaw_rad, beta_rad, yaw_rate):
     """``nsub`` closed-loop steps of every vehicle (Fleet.step ``nsub`` times at speeds ``v``);
-    every state array is updated in place. The vehicles are independent: :func:`advance`
+    every state array is updated in place. With ``perceive_now`` only the perception step, out
+    of its schedule, of the vehicles ``rows`` (Fleet.change_line: vehicles on new lines). The vehicles are independent: :func:`advance`
     runs them one after the other, :func:`advance_parallel` shares them among numba's
     threads, with the same numbers."""
     n2 = cnt - 2
@@ -342,7 +343,9 @@ def _advance(nsub, step_count, dt, v,
     n = s_m.shape[0]
     gs_all = np.empty((n, 3), np.int64)        # work space, one row per vehicle (no allocation
     scratch_all = np.empty((n, 4, 3))          # per vehicle inside the loop)
-    for i in prange(n):
+    m = rows.shape[0] if perceive_now else n
+    for r in prange(m):
+        i = rows[r] if perceive_now else np.int64(r)
         gs = gs_all[i]
         scratch = scratch_all[i]
         vi = v[i]
@@ -352,7 +355,7 @@ def _advance(nsub, step_count, dt, v,
             v_cached[i] = vk
         for k in range(nsub):
             # perception, at its own rate
-            if (step_count + k) % perception_every[i] == 0:
+            if perceive_now or (step_count + k) % perception_every[i] == 0:
                 _perceive_one(i, vi, G, E, off, cnt, n2, length, inv_ds, ds, cap, U, line, x_m[i], y_m[i],
                               yaw_rad[i], s_m[i], near_distance[i], far_preview[i], ang, gs, scratch)
                 a = ang[i]
@@ -389,6 +392,8 @@ def _advance(nsub, step_count, dt, v,
                 feedforward[i] = ff_gain[i] * (steer_gain[i, 0] + steer_gain[i, 1] * vi * vi) * kp
                 e_near[i] = a[4] + perception_noise[i, 0] - near_p
                 e_far[i] = a[5] + perception_noise[i, 1] - (1.0 - far_anticipation[i]) * far_p
+            if perceive_now:
+                break
             # driver
             hk = (head + k) % blen
             buf[i, hk, 0] = e_near[i]
@@ -450,6 +455,19 @@ def _twin(fn, name):
 advance = njit(cache=True)(_twin(_advance, "advance"))
 #: the same loop with the vehicles shared among numba's threads
 advance_parallel = njit(cache=True, parallel=True)(_twin(_advance, "advance_parallel"))
+
+
+#: bounds of a sane state (Fleet.healthy): body slip angle (rad), yaw rate (rad/s)
+SANE_BETA_RAD, SANE_YAW_RATE_RADPS = 0.5, 5.0
+
+
+@njit(cache=True)
+def healthy(x, y, yaw, beta, r, delta, d, out):
+    """Fleet.healthy in one pass: ``out[i]`` whether vehicle i's state is finite and sane."""
+    for i in range(x.shape[0]):
+        out[i] = (math.isfinite(x[i]) and math.isfinite(y[i]) and math.isfinite(yaw[i])
+                  and math.isfinite(beta[i]) and math.isfinite(r[i]) and math.isfinite(delta[i])
+                  and math.isfinite(d[i]) and abs(beta[i]) < SANE_BETA_RAD and abs(r[i]) < SANE_YAW_RATE_RADPS)
 
 
 @njit(cache=True)

@@ -316,9 +316,12 @@ class VehicleFleet:
     def take(self, idx) -> "VehicleFleet":
         """A new fleet with the state of vehicles ``idx`` (in that order)."""
         idx = np.asarray(idx, int)
-        out = VehicleFleet([self.params[i] for i in idx], len(idx), self.dt_s)
-        for name in self._ARRAYS:
-            setattr(out, name, getattr(self, name)[idx].copy())
+        out = object.__new__(VehicleFleet)     # the parameter arrays are taken, not rebuilt
+        out.params, out.n, out.dt_s = [self.params[i] for i in idx], len(idx), self.dt_s
+        out._p = {k: v[idx] for k, v in self._p.items()}
+        out._kin_min = float(out._p["kinematic_speed_mps"].min()) if out.n else 0.0
+        for name in self._ARRAYS:       # (indexing with an index array copies)
+            setattr(out, name, getattr(self, name)[idx])
         return out
 
     @staticmethod

@@ -241,3 +241,23 @@ def test_arc_driven_by_both_kernels_keeps_the_lane():
         f.place(10.0, 0.0, 0.0, 30.0)
         f.advance(30.0, 3000)
         assert abs(float(f.d_m[0])) < 1.0, kern
+
+
+def test_compiled_health_check_matches_the_numpy_one():
+    """Fleet.healthy: the compiled pass and the numpy code flag the same vehicles, one fault each."""
+    lines = RoadLines()
+    a = lines.add(arc_polyline(620.0, 1500.0, step_m=1.0), 4.0)
+    faults = [("x_m", np.nan), ("yaw_rate_radps", np.inf), ("beta_rad", 0.6), ("yaw_rate_radps", -5.5),
+              ("delta_f", np.nan), ("d_m", -np.inf), ("yaw_rad", np.nan)]
+    masks = {}
+    for kern in ("numpy", "compiled"):
+        f = Fleet(lines, ["balanced"] * 9, [a] * 9, seed=3, kernel=kern)
+        f.place(np.linspace(10.0, 500.0, 9), 0.0, 0.0, 30.0)
+        f.advance(30.0, 20)
+        for i, (name, value) in enumerate(faults, start=1):
+            owner = f.driver if name == "delta_f" else f if name == "d_m" else f.vehicle
+            getattr(owner, name)[i] = value
+        masks[kern] = f.healthy()
+    expected = np.array([True] + [False] * len(faults) + [True])
+    np.testing.assert_array_equal(masks["numpy"], expected)
+    np.testing.assert_array_equal(masks["compiled"], expected)

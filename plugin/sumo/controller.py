@@ -667,8 +667,13 @@ class NLKController(_Base):
         step; egos' positions from this step's read)."""
         here = self._occupied.get(lane_id)
         if here is None:
-            here = self._occupied[lane_id] = [(nid, self._lane_pos(nid))
-                                              for nid in self.api.lane.getLastStepVehicleIDs(lane_id)]
+            ids = self.api.lane.getLastStepVehicleIDs(lane_id)
+            known = self._pos_of
+            if all(nid in known for nid in ids):        # all egos: no call
+                here = [(nid, known[nid]) for nid in ids]
+            else:
+                here = [(nid, self._lane_pos(nid)) for nid in ids]
+            self._occupied[lane_id] = here
         return here
 
     def _lane_pos(self, vid: str) -> float:
