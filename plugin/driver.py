@@ -320,7 +320,9 @@ def vehicle_seed(seed: int, key: str) -> np.random.SeedSequence:
     return np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(key.encode("utf-8"))])
 
 
-_NOISE_CHUNK = 256
+#: white-noise samples drawn per vehicle at a time (the stream is the same for any chunk size;
+#: larger chunks mean fewer refills per SUMO step, 8 KB per vehicle at 512)
+_NOISE_CHUNK = 512
 
 
 class DriverArray:

@@ -1047,7 +1047,8 @@ class NLKController(_Base):
             return
         # on junction lanes with foes the body is kept inside the lane (SUMO's conflict model)
         slane = self._slane
-        on_junction = [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"]
+        joined = "\n" + "\n".join(slane)     # junction lane ids start with ':' (one C-level scan)
+        on_junction = [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"] if "\n:" in joined else []
         if on_junction:
             net, vps = self.net, self.fleet.vehicle_params
             for k in on_junction:
