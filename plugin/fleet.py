@@ -19,7 +19,7 @@ from .perception import _U as _PERCEPTION_U
 from .perception import Angles, perceive, wrap_angle
 from .profiles import Profile, load_profile
 from .road import RoadLines
-from .vehicle import VehicleFleet, VehicleParams, lateral_matrices
+from .vehicle import SANE_BETA_RAD, SANE_YAW_RATE_RADPS, VehicleFleet, VehicleParams, lateral_matrices
 
 
 _KERNEL_LOCK = threading.Lock()
@@ -196,6 +196,11 @@ class Fleet:
     def preferred_offset_at(self, s_m, idx=None) -> np.ndarray:
         """Preferred offset d* (m) of vehicles ``idx`` (default all) at arc lengths ``s_m``."""
         return self._path_grid[self._path_index(s_m, idx)]
+
+    def preferred_offset_ahead(self, idx, speed_mps) -> np.ndarray:
+        """Preferred offset d* (m) of vehicles ``idx`` where their path preview looks now (the
+        path lead ahead at speeds ``speed_mps``)."""
+        return self.preferred_offset_at(self.s_m[idx] + self._path_lead[idx] * speed_mps, idx)
 
     def _aim_offset(self, s_m, idx, wander) -> np.ndarray:
         """Preferred offset plus wander, within the path's limits and the vehicles' offset
@@ -437,7 +442,8 @@ class Fleet:
         from . import kernel
 
         drv = self.driver
-        self._kernel_ready(v)
+        self._kernel_ready()
+        self._speed = v
         wpos, wshort, wextra = drv.white_plan(steps)
         want = min(kernel.threads(), numba.config.NUMBA_NUM_THREADS) if self.n >= kernel.PARALLEL_MIN_VEHICLES else 1
         if want == 1:
@@ -453,7 +459,7 @@ class Fleet:
         drv._head = (drv._head + steps) % drv._buf_len
         self.step_count += steps
 
-    def _kernel_ready(self, v: np.ndarray) -> None:
+    def _kernel_ready(self) -> None:
         """Put the state where the compiled kernel writes it in place: the angles as one table
         (set by the numpy code in ``place``: the kernel's table takes them over and the Angles
         fields become views of its columns) and the state arrays contiguous of their own."""
@@ -464,7 +470,6 @@ class Fleet:
         self._own(self, "s_m", "d_m", "e_near", "e_far", "feedforward", "desired_offset_m")
         self._own(self.driver, "integral", "delta_f", "noise", "wander_m")
         self._own(self.vehicle, "x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps")
-        self._speed = v
 
     def _angle_table(self, table: np.ndarray) -> None:
         """Make ``table`` (N, len(kernel.ANGLE_FIELDS)) the kernel's angle table and the Angles
@@ -478,7 +483,7 @@ class Fleet:
         perception step alone; the noise streams are not read)."""
         from . import kernel
 
-        self._kernel_ready(self._speed)
+        self._kernel_ready()
         n = self.n
         no_noise = (np.zeros(n, np.int64), np.full(n, -1, np.int64), np.zeros((0, 1, 2)))
         self._launch(kernel.advance, 1, self._speed, *no_noise,
@@ -536,11 +541,11 @@ class Fleet:
         A vehicle that fails this must not be placed in SUMO; the adapter hands it back to
         SUMO's own model and removes it from the fleet.
         """
-        from .kernel import SANE_BETA_RAD, SANE_YAW_RATE_RADPS, healthy
-
         veh, drv = self.vehicle, self.driver
         state = (veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps, drv.delta_f, self.d_m)
         if self.kernel == "compiled":
+            from .kernel import healthy
+
             ok = np.empty(self.n, bool)
             healthy(*(np.ascontiguousarray(a, dtype=float) for a in state), ok)
             return ok

@@ -32,6 +32,7 @@ from numba import njit, prange
 from .perception import CURVATURE_FADE, STRAIGHT_CURVATURE, TANGENT_MAX_PREVIEW_S, TANGENT_MIN_DISTANCE_M
 from .errors import SettingError
 from .road import TRACK_TOLERANCE_M
+from .vehicle import SANE_BETA_RAD, SANE_YAW_RATE_RADPS
 
 # columns of RoadLines.grid_table: S X Y H K W DX DY DH DW IS K2
 _S, _X, _Y, _H, _K, _W, _DX, _DY, _DH, _DW, _IS, _K2 = range(12)
@@ -334,10 +335,10 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
             Ad, Bd, v_cached, mass, inertia, cf, cr, kin_speed, lf_m, lr_m,
             x_m, y_m, yaw_rad, beta_rad, yaw_rate):
     """``nsub`` closed-loop steps of every vehicle (Fleet.step ``nsub`` times at speeds ``v``);
-    every state array is updated in place. With ``perceive_now`` only the perception step, out
-    of its schedule, of the vehicles ``rows`` (Fleet.change_line: vehicles on new lines). The vehicles are independent: :func:`advance`
-    runs them one after the other, :func:`advance_parallel` shares them among numba's
-    threads, with the same numbers."""
+    every state array is updated in place. With ``perceive_now``: only the perception step of
+    vehicles ``rows``, out of its schedule (Fleet.change_line: vehicles on new lines). The
+    vehicles are independent: :func:`advance` runs them one after the other,
+    :func:`advance_parallel` shares them among numba's threads, with the same numbers."""
     n2 = cnt - 2
     blen = buf.shape[1]
     n = s_m.shape[0]
@@ -455,10 +456,6 @@ def _twin(fn, name):
 advance = njit(cache=True)(_twin(_advance, "advance"))
 #: the same loop with the vehicles shared among numba's threads
 advance_parallel = njit(cache=True, parallel=True)(_twin(_advance, "advance_parallel"))
-
-
-#: bounds of a sane state (Fleet.healthy): body slip angle (rad), yaw rate (rad/s)
-SANE_BETA_RAD, SANE_YAW_RATE_RADPS = 0.5, 5.0
 
 
 @njit(cache=True)

@@ -57,7 +57,7 @@ class RoadLines:
             raise RoadError(f"RoadLines: spacing_m must be positive, got {spacing_m}")
         self.spacing_m = float(spacing_m)
         self._parts: list[dict] = []
-        self._build()
+        self.build()
 
     # ----------------------------------------------------------------- construction
     def add(self, points, lane_width_m=4.0, name: str = "", left_clearance_m: float = 0.0,
@@ -100,12 +100,8 @@ class RoadLines:
         part["rc"] = float(right_clearance_m)
         self._parts.append(part)
         if build:
-            self._build()
+            self.build()
         return len(self._parts) - 1
-
-    def build(self) -> None:
-        """Append the lines added with ``build=False`` to the lookup arrays."""
-        self._build()
 
     def _grid(self, pts: np.ndarray, width: np.ndarray) -> dict:
         ds = self.spacing_m
@@ -144,8 +140,9 @@ class RoadLines:
     _GRID_KEYS = (("s", "S"), ("x", "X"), ("y", "Y"), ("h", "H"), ("k", "K"), ("w", "W"))
     _DERIVED = ("DX", "DY", "DH", "DW", "IS", "K2")
 
-    def _build(self) -> None:
-        """Append the lines added since the last build to the lookup arrays.
+    def build(self) -> None:
+        """Append the lines added since the last build (``add(..., build=False)``) to the
+        lookup arrays.
 
         Every per-grid-point array of all lines (``S``, ``X``, ..., ``K2``) is one column of
         :attr:`grid_table`, shape (capacity, 12), so one lookup reads one or two cache lines;

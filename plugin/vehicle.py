@@ -273,6 +273,10 @@ def road_frame_ss(params: VehicleParams, speed_mps: float, near_distance_m: floa
                       outputs=["theta_near", "theta_far", "d", "dpsi"])
 
 
+#: Bounds of a sane vehicle state (Fleet.healthy): body slip angle (rad) and yaw rate (rad/s).
+SANE_BETA_RAD, SANE_YAW_RATE_RADPS = 0.5, 5.0
+
+
 class VehicleFleet:
     """Many single-track vehicles in the plane, stepped together.
 
@@ -297,10 +301,8 @@ class VehicleFleet:
         params = list(params)
         if len(params) != n:
             raise ValueError(f"VehicleFleet: {len(params)} parameter sets for {n} vehicles")
-        self.params = params
-        self.n = n
         self.dt_s = float(dt_s)
-        self._p = _as_arrays(params)
+        self._set_params(params, _as_arrays(params))
         self.x_m = np.zeros(n)
         self.y_m = np.zeros(n)
         self.yaw_rad = np.zeros(n)
@@ -309,7 +311,11 @@ class VehicleFleet:
         self._v_cached = np.full(n, np.nan)
         self._Ad = np.zeros((n, 2, 2))
         self._Bd = np.zeros((n, 2))
-        self._kin_min = float(self._p["kinematic_speed_mps"].min()) if n else 0.0
+
+    def _set_params(self, params: list, arrays: dict) -> None:
+        """The vehicles' parameter sets and their field arrays (and what derives from them)."""
+        self.params, self._p, self.n = params, arrays, len(params)
+        self._kin_min = float(arrays["kinematic_speed_mps"].min()) if self.n else 0.0
 
     _ARRAYS = ("x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps", "_v_cached", "_Ad", "_Bd")
 
@@ -317,9 +323,8 @@ class VehicleFleet:
         """A new fleet with the state of vehicles ``idx`` (in that order)."""
         idx = np.asarray(idx, int)
         out = object.__new__(VehicleFleet)     # the parameter arrays are taken, not rebuilt
-        out.params, out.n, out.dt_s = [self.params[i] for i in idx], len(idx), self.dt_s
-        out._p = {k: v[idx] for k, v in self._p.items()}
-        out._kin_min = float(out._p["kinematic_speed_mps"].min()) if out.n else 0.0
+        out.dt_s = self.dt_s
+        out._set_params([self.params[i] for i in idx], {k: v[idx] for k, v in self._p.items()})
         for name in self._ARRAYS:       # (indexing with an index array copies)
             setattr(out, name, getattr(self, name)[idx])
         return out

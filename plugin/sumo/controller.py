@@ -638,7 +638,7 @@ class NLKController(_Base):
         if not idx.size:
             return
         v = self.speed_mps[idx]
-        dstar = fleet.preferred_offset_at(fleet.s_m[idx] + fleet._path_lead[idx] * v, idx)
+        dstar = fleet.preferred_offset_ahead(idx, v)
         inside = fleet.in_lane_limit_m(self.lines.width_at(fleet.line[idx], fleet.s_m[idx]), idx)
         cap = fleet.offset_cap_m
         over = np.abs(dstar) > inside
@@ -667,13 +667,9 @@ class NLKController(_Base):
         step; egos' positions from this step's read)."""
         here = self._occupied.get(lane_id)
         if here is None:
-            ids = self.api.lane.getLastStepVehicleIDs(lane_id)
             known = self._pos_of
-            if all(nid in known for nid in ids):        # all egos: no call
-                here = [(nid, known[nid]) for nid in ids]
-            else:
-                here = [(nid, self._lane_pos(nid)) for nid in ids]
-            self._occupied[lane_id] = here
+            here = self._occupied[lane_id] = [(nid, known[nid] if nid in known else self._lane_pos(nid))
+                                              for nid in self.api.lane.getLastStepVehicleIDs(lane_id)]
         return here
 
     def _lane_pos(self, vid: str) -> float:
@@ -820,7 +816,7 @@ class NLKController(_Base):
         """
         if target is None:
             return ""           # on a junction lane: judged again once past it
-        V, net = self.api.vehicle, self.net
+        net = self.net
         vid = self.ids[i]
         rng = self._gap_range_m
         on, lane_pos = self._lane_vehicles, self._lane_pos
@@ -865,12 +861,9 @@ class NLKController(_Base):
             hw, tc = self.accept_headway_s, max(float(t_cross_s), 0.0)
 
             def too_short(rear, x_rear, v_rear, front, x_front, v_front):
-                # bumper to bumper less the rear's minGap, now and at the crossing, against
-                # the rear's secure gap behind the front vehicle (plus the headway)
-                length_f, _, decel_f = self._vinfo(front)
-                gap = x_front - length_f - x_rear - self._vinfo(rear)[1]
-                need = factor * (float(V.getSecureGap(rear, v_rear, v_front, decel_f, front)) + hw * v_rear)
-                return min(gap, gap + (v_front - v_rear) * tc) < need
+                # the gap now and at the crossing against the secure gap (plus the headway)
+                gap, secure = self._gap_secure(rear, x_rear, v_rear, front, x_front, v_front)
+                return min(gap, gap + (v_front - v_rear) * tc) < factor * (secure + hw * v_rear)
 
             if lead is not None and too_short(vid, p, ve, lead[1], lead[0], self._speed_of(lead[1])):
                 return "leader"
@@ -879,6 +872,16 @@ class NLKController(_Base):
         except Exception:   # a vehicle left between the calls: judge again next time
             return "follower"
         return ""
+
+    def _gap_secure(self, rear: str, x_rear: float, v_rear: float, front: str, x_front: float,
+                    v_front: float) -> tuple:
+        """(gap, secure gap) in m of vehicle ``rear`` behind ``front`` at lane positions
+        ``x_rear`` < ``x_front`` (fronts, on one lane's axis) and speeds ``v_rear``, ``v_front``:
+        bumper to bumper less the rear's minGap, and the rear's secure gap from SUMO's
+        car-following model."""
+        length_f, _, decel_f = self._vinfo(front)
+        gap = x_front - length_f - x_rear - self._vinfo(rear)[1]
+        return gap, float(self.api.vehicle.getSecureGap(rear, v_rear, v_front, decel_f, front))
 
     def _speed_of(self, vid: str) -> float:
         """Speed of a vehicle (m/s): an ego's from this step's read (no call)."""
@@ -946,9 +949,7 @@ class NLKController(_Base):
                 return
             x_l, lead = min(ahead)
             v_l = self._speed_of(lead)
-            length_l, _, decel_l = self._vinfo(lead)
-            gap = x_l - length_l - p - self._vinfo(vid)[1]
-            secure = float(V.getSecureGap(vid, v, v_l, decel_l, lead))
+            gap, secure = self._gap_secure(vid, p, v, lead, x_l, v_l)
             if v > v_l and gap < 2.0 * secure:
                 V.slowDown(vid, max(v_l - 0.5, 0.0), max((v - v_l + 0.5) / 3.0, 0.5))
         except Exception:       # a vehicle left meanwhile: nothing to ease off for
@@ -1047,8 +1048,7 @@ class NLKController(_Base):
             return
         # on junction lanes with foes the body is kept inside the lane (SUMO's conflict model)
         slane = self._slane
-        joined = "\n" + "\n".join(slane)     # junction lane ids start with ':' (one C-level scan)
-        on_junction = [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"] if "\n:" in joined else []
+        on_junction = [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"]
         if on_junction:
             net, vps = self.net, self.fleet.vehicle_params
             for k in on_junction:

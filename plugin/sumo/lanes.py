@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..driver import in_lane_limit_m
 from ..road import RoadLines, round_corners
 
 log = logging.getLogger("nlk.sumo")
@@ -207,7 +208,7 @@ class LaneNetwork:
                 except Exception:  # pragma: no cover
                     foes = ()
                 if foes:
-                    lim = max(0.5 * (ln.width - body_width_m) - JUNCTION_MARGIN_M, 0.1)
+                    lim = max(float(in_lane_limit_m(ln.width, body_width_m, JUNCTION_MARGIN_M)), 0.1)
             self._conflict_lim[key] = lim
         return lim
 
