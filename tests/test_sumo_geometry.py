@@ -217,7 +217,7 @@ def _urban(tmp):
     return tmp / "u.sumocfg"
 
 
-def _urban_run(tmp, duration_s, share=0.5):
+def _urban_run(tmp, duration_s, share=0.5, seed=1):
     from nlk.plugin.sumo import NLKController
     cfg = tmp / "u.sumocfg"
     if not cfg.exists():
@@ -228,7 +228,7 @@ def _urban_run(tmp, duration_s, share=0.5):
     lid = None
     try:
         c = NLKController(libsumo, ego_share=share, profiles=("balanced", "cautious", "aggressive"),
-                          use_params=False, seed=1)
+                          use_params=False, seed=seed)
         lid = libsumo.addStepListener(c)
         worst = 0.0
         while libsumo.simulation.getTime() < duration_s and libsumo.simulation.getMinExpectedNumber() > 0:
@@ -248,13 +248,14 @@ _ALLOWED = ("stopped", "junction turn", "no room to change lanes", "left its lan
             "teleported by SUMO", "on lane")
 
 
-def _check_urban(tmp, duration_s):
+def _check_urban(tmp, duration_s, seeds=(1,)):
     base = _urban_run(tmp, duration_s, share=0.0)
-    c, worst, emergency, collisions = _urban_run(tmp, duration_s)
-    # what SUMO's own vehicles and junction model make of the egos: no more collisions and
-    # emergency brakings than SUMO alone has (+1 for chance)
-    assert collisions <= base[3] and emergency <= base[2] + 1, (emergency, collisions, base[2:])
-    _check_events(c, worst)
+    for seed in seeds:
+        c, worst, emergency, collisions = _urban_run(tmp, duration_s, seed=seed)
+        # what SUMO's own vehicles and junction model make of the egos: no more collisions and
+        # emergency brakings than SUMO alone has (+1 for chance)
+        assert collisions <= base[3] and emergency <= base[2] + 1, (seed, emergency, collisions, base[2:])
+        _check_events(c, worst)
 
 
 def _check_events(c, worst):
@@ -276,13 +277,7 @@ def test_random_urban_network_short(tmp_path):
 
 
 @pytest.mark.long
-@pytest.mark.xfail(strict=True, reason=(
-    "open (docs/reliability.md): over 10 min of this urban network NLK egos add emergency "
-    "brakings and, for some seeds, a collision beyond SUMO alone (1 emergency braking, 0 "
-    "collisions): controller seeds 1/2/3 give 2/2/1 emergency brakings and 1/0/0 collisions. "
-    "Diagnosed: in urban turns of 40-100 m radius at 14 m/s the driver tracks its path 0.7-0.9 m "
-    "to the inside, so the front reaches into the adjacent lane beside a SUMO car (seed 1, t = 643 s), "
-    "or a queue forms behind an ego straddling a lane line; the driver model is not calibrated "
-    "for urban turns"))
 def test_random_urban_network_ten_minutes(tmp_path):
-    _check_urban(tmp_path, 700.0)
+    """The same over 10 minutes, for each of the controller seeds 1-5 (one seed alone has
+    misled before: a collision in 1 of 8 such runs so far, see docs/reliability.md)."""
+    _check_urban(tmp_path, 700.0, seeds=(1, 2, 3, 4, 5))
