@@ -76,3 +76,60 @@ def run(quick: bool = False, out=print, profile: bool = False) -> dict:
         out(f"  {m:20s} steering Match % (free run, validation) L1 {v['validation']['L1']:6.2f}  "
             f"L2 {v['validation']['L2']:6.2f}")
     return r
+
+
+#: Noise scales of :func:`ceilings`: every noise source of the reference human (motor noise,
+#: aim-point wander, perception noise) times this factor; inattention stays as it is.
+CEILING_SCALES = (1.0, 0.5, 0.4, 0.3, 0.0)
+
+
+def ceilings(quick: bool = False, out=print) -> list[dict]:
+    """Noise ceilings (validation Match %, L2) of the reference human against its noise level.
+
+    For balanced and aggressive, every noise source is scaled by each factor of
+    :data:`CEILING_SCALES` (0: no noise and no inattention); the human drives the whole test
+    highway at 65 mph (``quick``: a 3-curve road) and the table gives the ceilings of near
+    angle, far angle and lateral offset beside the SDLP on the straights of that recording
+    (m, at least 100 m from any curve), which the foundation keeps within 0.05-0.30 m.
+    """
+    import dataclasses
+
+    import numpy as np
+
+    from nlk.plugin.profiles import load_profile
+
+    from .fit import noise_ceiling
+    from .metrics import straight_mask
+    from .reference_human import HumanTraits, ReferenceHuman, record
+    from .roadlog import build_geometry
+
+    if quick:
+        from nlk.plugin.road import sections_polyline
+
+        road = sections_polyline([("straight", 500, 0), ("curve", 880, 740.0), ("straight", 400, 0),
+                                  ("curve", 880, -650.0), ("straight", 400, 0), ("curve", 880, 860.0),
+                                  ("straight", 400, 0)])
+    else:
+        from nlk.networks import lane_centerline
+
+        road = lane_centerline(0)
+    base_traits = HumanTraits()
+    rows = []
+    out("noise ceilings (validation, free run, L2) against the reference human's noise scale")
+    out(f"  {'profile':10s} {'scale':>5s} {'near':>6s} {'far':>6s} {'lateral':>7s} {'SDLP m':>7s}")
+    for name in ("balanced", "aggressive"):
+        prof = load_profile(name)
+        for f in CEILING_SCALES:
+            drv = prof.driver.replace(noise_std_deg=prof.driver.noise_std_deg * f,
+                                      wander_std_m=prof.driver.wander_std_m * f)
+            traits = dataclasses.replace(base_traits, perception_noise_rad=base_traits.perception_noise_rad * f,
+                                         inattention_per_min=base_traits.inattention_per_min if f > 0 else 0.0)
+            human = ReferenceHuman(dataclasses.replace(prof, driver=drv), traits)
+            geo = build_geometry(record([human], road, [29.0576], seed=11)[0])
+            c = noise_ceiling(geo, human)
+            sdlp = float(np.std(geo.d[straight_mask(geo.s, geo.curves)]))
+            row = {"profile": name, "scale": f, "near": c["near angle"]["L2"], "far": c["far angle"]["L2"],
+                   "lateral": c["lateral offset"]["L2"], "sdlp_m": round(sdlp, 3)}
+            rows.append(row)
+            out(f"  {name:10s} {f:5.2f} {row['near']:6.1f} {row['far']:6.1f} {row['lateral']:7.1f} {sdlp:7.3f}")
+    return rows

@@ -2,10 +2,11 @@
 
 A *window* is a stretch of one log segment (rows ``start..stop``). :func:`run_windows`
 puts one vehicle per (candidate profile, window) into one vectorised
-:class:`~nlk.plugin.fleet.Fleet` on the log's rebuilt reference lines, places each at the
-recorded initial state of its window (s, d, heading error, speed; steady cornering) and
-steps all of them with the recorded speed trace of their window: a free-run simulation
-(the recording is never fed back). Outputs are recorded every ``record_every`` steps and
+:class:`~nlk.plugin.fleet.Fleet` on the log's rebuilt reference lines, starts each from the
+recorded state at its window's start (s, d, heading error, speed, yaw rate, steering
+wheel, after a warm-up that gives the driver's delay line, lag and integral their state,
+see :data:`WARMUP_S`) and steps all of them with the recorded speed trace of their window:
+a free-run simulation (the recording is never fed back inside the window). Outputs are recorded every ``record_every`` steps and
 the measured near and far angles are recomputed from the simulated poses with the same
 definition as for the recording (:mod:`nlk.calibration.roadlog`), so recorded and simulated
 angles are comparable whatever near distance a candidate uses.
@@ -26,6 +27,15 @@ from nlk.plugin.profiles import Profile, load_profile
 from nlk.plugin.vehicle import VehicleParams
 
 from .roadlog import LogGeometry, build_geometry
+
+
+#: Warm-up before every free-run window (s): the vehicle is forced along the recording
+#: while the driver runs, so its delay line, neuromuscular lag and integral hold what
+#: that history gives them. Without it a window that starts while the driver is steering
+#: (the end of the previous curve) starts with a transient of the model's own, which the
+#: lightly damped loop carries for seconds (measured: 2 cm RMS lateral error in a window's
+#: first 4 s for the generating model itself).
+WARMUP_S = 3.0
 
 
 @dataclass
@@ -54,8 +64,11 @@ def vehicle_of(geo: LogGeometry, base: VehicleParams | None = None) -> VehiclePa
 def run_windows(geo: LogGeometry, windows: Sequence[Window], profiles: Sequence[Profile | str],
                 vehicle: VehicleParams | None = None, seed: int = 0, dt_s: float = 0.01,
                 record_every: int = 10, stepper: Callable | None = None, keys=None,
-                angles: bool = True) -> list[dict]:
+                angles: bool = True, warmup_s: float | None = None) -> list[dict]:
     """Free-run closed-loop simulation of every profile on every window, in one fleet.
+
+    Each vehicle starts from the recorded state at its window's start, after a warm-up of
+    ``warmup_s`` (s; default :data:`WARMUP_S`) in which it is forced along the recording.
 
     Returns
     -------
@@ -81,9 +94,27 @@ def run_windows(geo: LogGeometry, windows: Sequence[Window], profiles: Sequence[
         tt = t[w.start] + np.arange(steps + 1) * dt_s
         trace[:, j] = np.interp(tt, t[w.start:w.stop], v_log[w.start:w.stop])
     trace = np.tile(trace, (1, P))
-    st = np.array([w.start for w in windows])
-    s0 = np.tile(geo.s[st], P)
-    fleet.place(s0, np.tile(geo.d[st], P), np.tile(geo.dpsi[st], P), trace[0])
+    # warm-up: the vehicles are forced along the recording for the ``warmup_s`` before each
+    # window (as far as its segment goes back) while their drivers perceive, delay and
+    # integrate, so the free run starts from the recorded state with the driver's delay
+    # line, lag and integral in the state that history gives them
+    K = max(int(round((WARMUP_S if warmup_s is None else warmup_s) / dt_s)), 0)
+    forced = _forced_states(geo, windows, K, dt_s, fleet.driver.ratio[:W])
+    f0 = {k: np.tile(a[0], P) for k, a in forced.items()}
+    fleet.place(f0["s"], f0["d"], f0["dpsi"], f0["v"], yaw_rate_radps=f0["r"], steering_rad=f0["delta"])
+    drv = fleet.driver
+    miss = np.zeros(n)
+    for k in range(1, K + 1):
+        fleet.step(np.tile(forced["v"][k - 1], P))
+        want = np.tile(forced["delta"][k], P)
+        # the PI output that would have given the recorded wheel angle through the lag,
+        # less the one the driver gave: the part of the (slow, unobservable) integral
+        # that the start state got wrong
+        miss += (want - drv.delta_f) / drv.lag_alpha
+        fleet.set_state(*(np.tile(forced[c][k], P) for c in ("s", "d", "dpsi", "v", "r")), steering_rad=want)
+    if K:
+        drv.integral = np.clip(drv.integral + miss / K, -drv.integral_limit, drv.integral_limit)
+    fleet.step_count = 0
     nrec = steps // record_every + 1
     names = ("x", "y", "yaw", "sw", "s", "d", "r", "beta", "dstar")
     buf = {k: np.empty((nrec, n)) for k in names}
@@ -129,6 +160,34 @@ def run_windows(geo: LogGeometry, windows: Sequence[Window], profiles: Sequence[
             o["fd"] = a.far_distance_m.reshape(shape)
             o["dpsi"] = a.dpsi_rad.reshape(shape)
         out.append(o)
+    return out
+
+
+def _forced_states(geo: LogGeometry, windows, K: int, dt_s: float, ratio) -> dict:
+    """The recorded state at the ``K + 1`` times ``t_start - K dt .. t_start`` of every
+    window (held at its segment's first row before it): arrays of shape (K + 1, W) of
+    ``s``, ``d``, ``dpsi``, ``v``, ``r`` (yaw rate, from the log or the yaw's slope) and
+    ``delta`` (front wheel angle, the steering wheel over ``ratio``, shape (W,))."""
+    c = geo.cols
+    t = c["time_s"]
+    r_all = c.get("yaw_rate_radps")
+    W = len(windows)
+    out = {k: np.empty((K + 1, W)) for k in ("s", "d", "dpsi", "v", "r", "delta")}
+    for j, w in enumerate(windows):
+        a = geo.segments[w.segment].start
+        sl = slice(a, w.start + 1)
+        tt = t[w.start] + (np.arange(K + 1) - K) * dt_s
+        tr = t[sl]
+        if r_all is not None and np.isfinite(r_all[sl]).all():
+            r = r_all[sl]
+        elif w.start - a >= 2:
+            r = np.gradient(np.unwrap(c["yaw_rad"][sl]), tr)
+        else:       # one row of history and no yaw rate column: the road's yaw rate
+            r = c["speed_mps"][sl] * np.nan_to_num(geo.kappa[sl])
+        sw = np.deg2rad(c["steering_wheel_deg"][sl]) / ratio[j]
+        for key, col in (("s", geo.s[sl]), ("d", geo.d[sl]), ("dpsi", geo.dpsi[sl]), ("v", c["speed_mps"][sl]),
+                         ("r", r), ("delta", sw)):
+            out[key][:, j] = np.interp(tt, tr, col)
     return out
 
 

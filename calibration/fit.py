@@ -7,11 +7,17 @@ Method (research notes §4: calibrate by output error, report free-run fit):
    closer than the far preview to the end of the log, where the rebuilt road ends).
    Windows alternate between the *estimation* part (curves 1, 3, 5, ...) and the
    *validation* part (curves 2, 4, ...), like the seed's SIT flow.
-2. A candidate parameter vector is a noise-free profile. It is simulated in free run on
-   every window from the recorded initial state with the recorded speed
-   (:func:`.closedloop.run_windows`); the residuals are the differences between simulated
-   and recorded near angle, far angle, lateral offset and steering-wheel angle at 10 Hz,
-   each channel divided by its recorded standard deviation.
+2. A candidate parameter vector is a noise-free profile. It is simulated in free run with
+   the recorded speed (:func:`.closedloop.run_windows`) on the estimation windows cut into
+   pieces of about ``horizon_s`` (:data:`SHOOTING_HORIZON_S`, 10 s; multiple shooting),
+   each started from the recorded state after a warm-up. The residuals are the differences
+   between simulated and recorded near angle, far angle, lateral offset and steering-wheel
+   angle at 10 Hz, each channel divided by its recorded standard deviation. Over a whole
+   40 s window the residual is mostly the recording's own noise response, which no
+   parameter explains and which the lightly damped loop carries for seconds; the fit then
+   follows that noise (measured on the jagged cautious driver: validation Match % 11 where
+   its start point reached 22). Pieces of 10 s keep the output error (still a
+   simulation, not a one-step prediction) and cut that variance.
 3. ``scipy.optimize.least_squares`` (trust region, bounds) minimises them. The Jacobian is
    a forward difference computed in *one* fleet run: the base and every perturbed candidate
    are vehicles of the same vectorised Fleet. A weak prior toward the start profile keeps
@@ -20,7 +26,8 @@ Method (research notes §4: calibrate by output error, report free-run fit):
 4. The steering ratio is taken from the sidecar, else estimated from the log (steering
    wheel vs. the front wheel angle the yaw rate needs, in curves). The motor-noise level
    is estimated from the steering residual of the fitted model.
-5. Match % (seed eq. 37) with L1 and L2 norms on the validation windows, in free run.
+5. Match % (seed eq. 37) with L1 and L2 norms on the validation windows, in free run
+   over each whole window.
 """
 
 from __future__ import annotations
@@ -98,6 +105,24 @@ def curve_windows(geo: LogGeometry, before_m: float = 250.0, after_m: float = 15
     return out
 
 
+#: Length of the multiple-shooting pieces of the fit's objective (s), see the module docstring.
+SHOOTING_HORIZON_S = 10.0
+
+
+def shooting_windows(geo: LogGeometry, windows, horizon_s: float) -> list[Window]:
+    """``windows`` cut into consecutive pieces of about ``horizon_s`` (s) each (a window
+    shorter than 1.5 ``horizon_s`` stays whole)."""
+    t = geo.cols["time_s"]
+    out = []
+    for w in windows:
+        dur = t[w.stop - 1] - t[w.start]
+        k = max(int(round(dur / horizon_s)), 1)
+        edges = np.searchsorted(t[w.start:w.stop], t[w.start] + np.arange(1, k) * dur / k) + w.start
+        b = np.concatenate([[w.start], edges, [w.stop]]).astype(int)
+        out += [Window(w.segment, int(a), int(c), w.curves) for a, c in zip(b[:-1], b[1:]) if c - a >= 3]
+    return out
+
+
 def no_curve_message(name: str) -> str:
     return (f"{name}: calibration needs at least 2 complete curves (curvature above 1/5000 m over at least "
             f"30 m, driven from at least 250 m before to 150 m after them, without a lane change): "
@@ -172,10 +197,11 @@ class Evaluation:
 
 
 def evaluate(geo: LogGeometry, windows, profiles, vehicle, stepper=None, record_every: int = 10,
-             seed: int = 0) -> Evaluation:
-    """Free-run every profile on every window; concatenate channels over the windows."""
+             seed: int = 0, warmup_s: float | None = None) -> Evaluation:
+    """Free-run every profile on every window; concatenate channels over the windows
+    (``warmup_s``: see :func:`~nlk.calibration.closedloop.run_windows`)."""
     runs = run_windows(geo, windows, profiles, vehicle=vehicle, record_every=record_every, stepper=stepper,
-                       seed=seed)
+                       seed=seed, warmup_s=warmup_s)
     sim = {k: np.concatenate([o[k] for o in runs], axis=0) for k, _, _ in CHANNELS}
     recs = [recorded_on(geo, w, o["t"]) for w, o in zip(windows, runs)]
     rec = {k: np.concatenate([r[k] for r in recs]) for k in list(recs[0])}
@@ -197,6 +223,8 @@ class LogPart:
     vehicle: VehicleParams
     steering_ratio: float
     steering_ratio_source: str
+    #: the estimation windows cut into multiple-shooting pieces (set by :func:`fit_profile`)
+    shooting: list = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -372,7 +400,8 @@ class FitResult:
 
 def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geometry=None,
                 vehicle: VehicleParams | None = None, prior_weight: float | None = None, max_nfev: int = 8,
-                name: str = "fitted", verbose=None, noise: bool = True) -> FitResult:
+                name: str = "fitted", verbose=None, noise: bool = True,
+                horizon_s: float = SHOOTING_HORIZON_S) -> FitResult:
     """Fit a profile to one or several logs by closed-loop output error (module docstring).
 
     Parameters
@@ -398,6 +427,9 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
         Largest number of Jacobian-sized iterations of the trust-region solver.
     noise : bool
         Estimate the noise levels (:func:`estimate_noise`) for the written profile.
+    horizon_s : float
+        Length of the multiple-shooting pieces of the objective (s); ``inf``: every
+        estimation window in one free run.
     """
     from scipy.optimize import least_squares
 
@@ -409,6 +441,11 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
     else:
         geos = list(geometry) if isinstance(geometry, (list, tuple)) else [geometry]
     parts = [make_part(g, vehicle) for g in geos]
+    if not horizon_s > 0:
+        raise ValueError(f"fit_profile: horizon_s must be positive, got {horizon_s}")
+    for pt in parts:
+        pt.shooting = shooting_windows(pt.geo, pt.estimation, horizon_s) if math.isfinite(horizon_s) \
+            else list(pt.estimation)
     names = tuple(names)
     spec = {p[1]: p for p in PARAMS}
     lo = np.array([spec[k][2] for k in names])
@@ -426,7 +463,7 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
     else:
         cands = [load_profile(start)]
     cands0 = [make_profile(c, names, np.clip(vec(c), lo, hi)) for c in cands]
-    ev = evaluate_parts(parts, "estimation", cands0)
+    ev = evaluate_parts(parts, "shooting", cands0)
     n_eval[0] += len(cands0)
     sig = {k: max(float(np.std(ev.rec[k])), 1e-9) for k, _, _ in CHANNELS}
     nrec = len(ev.rec["d"])
@@ -450,7 +487,7 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
         return prior_weight * (x - x0) / scale
 
     def run(xs):
-        e = evaluate_parts(parts, "estimation", [make_profile(base, names, x) for x in xs])
+        e = evaluate_parts(parts, "shooting", [make_profile(base, names, x) for x in xs])
         n_eval[0] += len(xs)
         return residual_cols(e)
 

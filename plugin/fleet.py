@@ -213,12 +213,35 @@ class Fleet:
         return d + self.extra_offset_at(s_m, idx)
 
     # ------------------------------------------------------------------ state
-    def place(self, s_m, d_m=0.0, dpsi_rad=0.0, speed_mps=30.0) -> None:
-        """Put every vehicle at Frenet (s, d) with heading error dpsi, in steady cornering.
+    def place(self, s_m, d_m=0.0, dpsi_rad=0.0, speed_mps=30.0, yaw_rate_radps=None,
+              steering_rad=None) -> None:
+        """Put every vehicle at Frenet (s, d) with heading error dpsi.
 
-        The lateral state (sideslip, yaw rate), the steering angle, the integral and the
-        delay line are set to the steady state for the curvature at s, so a run starts
-        without a transient.
+        Without ``yaw_rate_radps`` and ``steering_rad`` the lateral state (sideslip, yaw
+        rate) and the front wheel angle are the steady state for the curvature at s, so a
+        run on a line starts without a transient. With them (a recorded state, rad/s and
+        front wheel rad, shape (N,) or scalar) the vehicle starts with that yaw rate and
+        wheel angle, and the sideslip that the fast sideslip mode settles to for them. The
+        integral is set so that the driver's PI output is that wheel angle, and the delay
+        line holds the current angle errors.
+        """
+        delta = self.set_state(s_m, d_m, dpsi_rad, speed_mps, yaw_rate_radps, steering_rad)
+        self._tracked = False
+        self._perceive(np.arange(self.n), self._speed)
+        self._tracked = True
+        P = self.driver.P
+        self.driver.prime(np.column_stack([self.e_near, self.e_far, self.feedforward]))
+        self.driver.set_steering(delta, delta - P["near_gain_p"] * self.e_near - P["far_gain_p"] * self.e_far
+                                 - self.feedforward)
+        self.step_count = 0
+
+    def set_state(self, s_m, d_m, dpsi_rad, speed_mps, yaw_rate_radps=None, steering_rad=None) -> np.ndarray:
+        """Set the vehicles' pose and lateral state as :meth:`place` does, and nothing of the
+        driver but its front wheel angle when ``steering_rad`` is given (rad).
+
+        Between steps this forces the vehicles along a recorded trajectory while their
+        drivers perceive, delay and integrate as usual (a warm-up before a free run).
+        Returns the front wheel angles (rad, shape (N,)) of the state set.
         """
         n = self.n
         s = np.broadcast_to(np.asarray(s_m, float), (n,)).copy()
@@ -229,24 +252,26 @@ class Fleet:
         kap = self.lines.curvature_at(self.line, s)
         vk = np.maximum(v, [p.kinematic_speed_mps for p in self.vehicle_params])
         A, B = lateral_matrices(self.vehicle._p, vk)
-        r = vk * kap
-        # steady state: A [beta, r] + B delta = 0 with r = v kappa, solved for beta, delta
         a11, a12, a21, a22 = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
         b1, b2 = B[:, 0], B[:, 1]
-        det = a11 * b2 - b1 * a21
-        beta = (b1 * a22 - a12 * b2) * r / det
-        delta = (a21 * a12 - a11 * a22) * r / det
+        if (yaw_rate_radps is None) != (steering_rad is None):
+            raise ValueError("Fleet.place/set_state: give both yaw_rate_radps and steering_rad, or neither")
+        if yaw_rate_radps is None:
+            r = vk * kap
+            # steady state: A [beta, r] + B delta = 0 with r = v kappa, solved for beta, delta
+            det = a11 * b2 - b1 * a21
+            beta = (b1 * a22 - a12 * b2) * r / det
+            delta = (a21 * a12 - a11 * a22) * r / det
+        else:
+            r = np.broadcast_to(np.asarray(yaw_rate_radps, float), (n,)).copy()
+            delta = np.broadcast_to(np.asarray(steering_rad, float), (n,)).copy()
+            # d(beta)/dt = 0 for this r and delta (the sideslip mode is the fast one)
+            beta = -(a12 * r + b1 * delta) / a11
+            self.driver.delta_f = delta.copy()
         self.vehicle.set_pose(x, y, yaw, beta, r)
         self.s_m, self.d_m = s, d
         self._speed = v
-        self._tracked = False
-        self._perceive(np.arange(n), v)
-        self._tracked = True
-        P = self.driver.P
-        self.driver.prime(np.column_stack([self.e_near, self.e_far, self.feedforward]))
-        self.driver.set_steering(delta, delta - P["near_gain_p"] * self.e_near - P["far_gain_p"] * self.e_far
-                                 - self.feedforward)
-        self.step_count = 0
+        return delta
 
     def change_line(self, idx, new_line_ids, duration_s: float = 6.0, s_hint=None) -> None:
         """Switch vehicles to other lines (a lane change) and steer over smoothly.

@@ -1,6 +1,5 @@
 """Closed-loop fit, noise ceiling, NARX, label round trip (short logs; full length: -m long)."""
 
-import numpy as np
 import pytest
 
 from nlk.calibration.fit import fit_profile, noise_ceiling, split_windows
@@ -49,8 +48,14 @@ def test_noise_levels_estimated(short_logs):
     res = fit_profile(None, geometry=geo, max_nfev=2)
     # the cautious driver's motor noise is 0.9 deg; the human adds perception noise and inattention
     assert 0.4 < res.noise_std_deg < 2.0
-    assert 0.0 < res.wander_std_m < 0.3
     assert res.profile.driver.noise_std_deg == pytest.approx(res.noise_std_deg)
+    # its stiff near loop keeps the offset of its 0.08 m aim-point wander below what two
+    # estimation curves resolve (the estimate is 0 there; 0.04 m on the whole highway, see
+    # test_calib_long.py); the aggressive driver's wander (0.07 m, 4 s) shows
+    _, _, geo = short_logs["aggressive"]
+    res = fit_profile(None, geometry=geo, max_nfev=2)
+    assert 0.02 < res.wander_std_m < 0.3
+    assert res.profile.driver.wander_std_m == pytest.approx(res.wander_std_m)
 
 
 def test_narx_free_run(short_logs):
@@ -71,3 +76,38 @@ def test_multi_log_fit(short_logs):
     assert res.n_estimation == 4 and res.n_validation == 4
     for v in res.per_log.values():
         assert v["validation"]["far angle"]["L2"] > 50
+
+
+def test_free_run_starts_from_the_recorded_driver_state():
+    """The generating model, noise-free, replays its own noise-free recording almost exactly
+    once each window starts from the recorded state with the driver's state warmed up; from
+    the recorded pose in steady cornering every window begins with a transient of its own."""
+    from nlk.calibration.fit import evaluate, match_table
+    from nlk.calibration.reference_human import HumanTraits
+
+    h = ReferenceHuman("aggressive", HumanTraits(perception_noise_rad=0.0, inattention_per_min=0.0))
+    h.profile = h.noise_free_profile()
+    geo = build_geometry(record([h], SHORT, [29.06], seed=3)[0])
+    _, val = split_windows(geo)
+    warm = match_table(evaluate(geo, val, [h.profile], h.vehicle))
+    cold = match_table(evaluate(geo, val, [h.profile], h.vehicle, warmup_s=0.0))
+    print("warm-up", warm, "none", cold)
+    for ch in ("near angle", "far angle", "lateral offset"):
+        assert warm[ch]["L2"] >= 96.0, ch
+        assert warm[ch]["L2"] > cold[ch]["L2"] + 0.3, ch
+
+
+def test_noise_ceilings_rise_as_the_reference_human_quietens():
+    from nlk.calibration.bench import CEILING_SCALES, ceilings
+
+    lines = []
+    rows = ceilings(quick=True, out=lines.append)
+    assert len(rows) == 2 * len(CEILING_SCALES) and len(lines) == 2 + len(rows)
+    for name in ("balanced", "aggressive"):
+        mine = [r for r in rows if r["profile"] == name]
+        for key in ("near", "far", "lateral"):
+            vals = [r[key] for r in mine]          # scales fall: ceilings must rise
+            assert all(b > a for a, b in zip(vals, vals[1:])), (name, key, vals)
+        sd = [r["sdlp_m"] for r in mine]
+        assert all(b < a for a, b in zip(sd, sd[1:])), (name, sd)
+        assert mine[-1]["lateral"] > 95.0       # no noise: only the rebuilt road and the window starts differ

@@ -90,3 +90,20 @@ def test_lane_change_steers_across_smoothly(road):
 def test_bad_speed_refused(road):
     with pytest.raises(ValueError, match="speeds must be finite"):
         simulate(road, ["balanced"], float("nan"), duration_s=1)
+
+
+def test_place_from_a_recorded_state(road):
+    from nlk.plugin.vehicle import lateral_matrices
+
+    f = Fleet(road.lines, ["balanced", "aggressive"], [road.id] * 2, seed=1)
+    f.place([400.0, 500.0], [0.2, -0.1], [0.01, -0.02], [25.0, 31.0], yaw_rate_radps=[0.03, -0.01],
+            steering_rad=[0.004, -0.002])
+    assert_allclose(f.vehicle.yaw_rate_radps, [0.03, -0.01], rtol=0, atol=1e-15)
+    assert_allclose(f.driver.delta_f, [0.004, -0.002], rtol=0, atol=1e-15)
+    assert_allclose(f.d_m, [0.2, -0.1], rtol=0, atol=1e-12)
+    # the sideslip is the one the fast sideslip mode settles to: d(beta)/dt = 0
+    A, B = lateral_matrices(f.vehicle._p, np.array([25.0, 31.0]))
+    dbeta = A[:, 0, 0] * f.vehicle.beta_rad + A[:, 0, 1] * f.vehicle.yaw_rate_radps + B[:, 0] * f.driver.delta_f
+    assert_allclose(dbeta, 0.0, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="give both yaw_rate_radps and steering_rad"):
+        f.place(400.0, 0.0, 0.0, 25.0, yaw_rate_radps=0.01)

@@ -10,6 +10,8 @@ _TARGETS = {
     "core": ("nlk.plugin.bench", "run", "offline simulator throughput (vehicle-steps per second)"),
     "sumo": ("nlk.plugin.sumo.bench", "run", "NLK-steered SUMO vs SUMO's own sub-lane model"),
     "calibrate": ("nlk.calibration.bench", "run", "wall time to calibrate one 8-minute log"),
+    "ceilings": ("nlk.calibration.bench", "ceilings",
+                 "calibration noise ceilings against the reference human's noise level and SDLP"),
 }
 
 
