@@ -90,7 +90,8 @@ def ceilings(quick: bool = False, out=print) -> list[dict]:
     :data:`CEILING_SCALES` (0: no noise and no inattention); the human drives the whole test
     highway at 65 mph (``quick``: a 3-curve road) and the table gives the ceilings of near
     angle, far angle and lateral offset beside the SDLP on the straights of that recording
-    (m, at least 100 m from any curve), which the foundation keeps within 0.05-0.30 m.
+    (m, at least 100 m from any curve), which the foundation keeps within 0.05-0.30 m, and
+    the free-run validation Match % of the nonlinear ARX steering model identified on it.
     """
     import dataclasses
 
@@ -98,8 +99,9 @@ def ceilings(quick: bool = False, out=print) -> list[dict]:
 
     from nlk.plugin.profiles import load_profile
 
-    from .fit import noise_ceiling
+    from .fit import noise_ceiling, split_windows
     from .metrics import straight_mask
+    from .narx import identify
     from .reference_human import HumanTraits, ReferenceHuman, record
     from .roadlog import build_geometry
 
@@ -116,7 +118,7 @@ def ceilings(quick: bool = False, out=print) -> list[dict]:
     base_traits = HumanTraits()
     rows = []
     out("noise ceilings (validation, free run, L2) against the reference human's noise scale")
-    out(f"  {'profile':10s} {'scale':>5s} {'near':>6s} {'far':>6s} {'lateral':>7s} {'SDLP m':>7s}")
+    out(f"  {'profile':10s} {'scale':>5s} {'near':>6s} {'far':>6s} {'lateral':>7s} {'SDLP m':>7s} {'NARX':>6s}")
     for name in ("balanced", "aggressive"):
         prof = load_profile(name)
         for f in CEILING_SCALES:
@@ -128,8 +130,10 @@ def ceilings(quick: bool = False, out=print) -> list[dict]:
             geo = build_geometry(record([human], road, [29.0576], seed=11)[0])
             c = noise_ceiling(geo, human)
             sdlp = float(np.std(geo.d[straight_mask(geo.s, geo.curves)]))
+            narx = identify(geo, *split_windows(geo))["narx"]["validation"]["L2"]
             row = {"profile": name, "scale": f, "near": c["near angle"]["L2"], "far": c["far angle"]["L2"],
-                   "lateral": c["lateral offset"]["L2"], "sdlp_m": round(sdlp, 3)}
+                   "lateral": c["lateral offset"]["L2"], "sdlp_m": round(sdlp, 3), "narx": narx}
             rows.append(row)
-            out(f"  {name:10s} {f:5.2f} {row['near']:6.1f} {row['far']:6.1f} {row['lateral']:7.1f} {sdlp:7.3f}")
+            out(f"  {name:10s} {f:5.2f} {row['near']:6.1f} {row['far']:6.1f} {row['lateral']:7.1f} {sdlp:7.3f} "
+                f"{narx:6.1f}")
     return rows
