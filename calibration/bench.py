@@ -83,7 +83,7 @@ def run(quick: bool = False, out=print, profile: bool = False) -> dict:
 CEILING_SCALES = (1.0, 0.5, 0.4, 0.3, 0.0)
 
 
-def ceilings(quick: bool = False, out=print) -> list[dict]:
+def ceilings(quick: bool = False, out=print, narx: bool = True) -> list[dict]:
     """Noise ceilings (validation Match %, L2) of the reference human against its noise level.
 
     For balanced and aggressive, every noise source is scaled by each factor of
@@ -91,7 +91,8 @@ def ceilings(quick: bool = False, out=print) -> list[dict]:
     highway at 65 mph (``quick``: a 3-curve road) and the table gives the ceilings of near
     angle, far angle and lateral offset beside the SDLP on the straights of that recording
     (m, at least 100 m from any curve), which the foundation keeps within 0.05-0.30 m, and
-    the free-run validation Match % of the nonlinear ARX steering model identified on it.
+    the free-run validation Match % of the nonlinear ARX steering model identified on it
+    (``narx=False``: not identified, NaN).
     """
     import dataclasses
 
@@ -130,10 +131,10 @@ def ceilings(quick: bool = False, out=print) -> list[dict]:
             geo = build_geometry(record([human], road, [29.0576], seed=11)[0])
             c = noise_ceiling(geo, human)
             sdlp = float(np.std(geo.d[straight_mask(geo.s, geo.curves)]))
-            narx = identify(geo, *split_windows(geo))["narx"]["validation"]["L2"]
+            nx = identify(geo, *split_windows(geo))["narx"]["validation"]["L2"] if narx else float("nan")
             row = {"profile": name, "scale": f, "near": c["near angle"]["L2"], "far": c["far angle"]["L2"],
-                   "lateral": c["lateral offset"]["L2"], "sdlp_m": round(sdlp, 3), "narx": narx}
+                   "lateral": c["lateral offset"]["L2"], "sdlp_m": round(sdlp, 3), "narx": nx}
             rows.append(row)
             out(f"  {name:10s} {f:5.2f} {row['near']:6.1f} {row['far']:6.1f} {row['lateral']:7.1f} {sdlp:7.3f} "
-                f"{narx:6.1f}")
+                f"{nx:6.1f}")
     return rows

@@ -101,7 +101,7 @@ def test_noise_ceilings_rise_as_the_reference_human_quietens():
     from nlk.calibration.bench import CEILING_SCALES, ceilings
 
     lines = []
-    rows = ceilings(quick=True, out=lines.append)
+    rows = ceilings(quick=True, out=lines.append, narx=False)
     assert len(rows) == 2 * len(CEILING_SCALES) and len(lines) == 2 + len(rows)
     for name in ("balanced", "aggressive"):
         mine = [r for r in rows if r["profile"] == name]
