@@ -86,3 +86,25 @@ def test_bad_thread_setting_exits_with_one_line(tmp_path):
     assert r.stderr.strip() == ("nlk simulate: error: environment NLK_THREADS='many': expected a whole number of "
                                 "threads >= 1 (unset it for one thread)")
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_output_into_a_closed_pipe_stops_quietly():
+    """``nlk ... | head``: the reader closes the pipe; nlk stops with 141 and no error line."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import nlk.tools.cmd_bench as b\n"
+            "def flood(args):\n"
+            "    for _ in range(10 ** 6):\n"
+            "        print('x' * 80)\n"
+            "    return 0\n"
+            "b.run = flood\n"
+            "from nlk.tools.cli import main\n"
+            "sys.exit(main(['bench', 'core']))\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.readline().strip() == b"x" * 80
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141
+    assert err == "", err

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 #: Subcommands, in help order; each is the module nlk.tools.cmd_<name>.
@@ -56,6 +57,14 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"nlk {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of the output went away (``nlk ... | head``): stop quietly, as shell tools
+        # do, and keep Python from failing again on the final flush of stdout
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141
     except Exception as exc:  # an internal fault: still one line unless --debug
         if args.debug:
             raise
