@@ -26,7 +26,7 @@ from nlk.plugin.perception import perceive
 from nlk.plugin.profiles import Profile, load_profile
 from nlk.plugin.vehicle import VehicleParams
 
-from .roadlog import LogGeometry, build_geometry
+from .roadlog import LogGeometry, build_geometry, yaw_rate_of
 
 
 #: Warm-up before every free-run window (s): the vehicle is forced along the recording
@@ -170,7 +170,7 @@ def _forced_states(geo: LogGeometry, windows, K: int, dt_s: float, ratio) -> dic
     ``delta`` (front wheel angle, the steering wheel over ``ratio``, shape (W,))."""
     c = geo.cols
     t = c["time_s"]
-    r_all = c.get("yaw_rate_radps")
+    r_all = yaw_rate_of(c)
     W = len(windows)
     out = {k: np.empty((K + 1, W)) for k in ("s", "d", "dpsi", "v", "r", "delta")}
     for j, w in enumerate(windows):
@@ -178,12 +178,7 @@ def _forced_states(geo: LogGeometry, windows, K: int, dt_s: float, ratio) -> dic
         sl = slice(a, w.start + 1)
         tt = t[w.start] + (np.arange(K + 1) - K) * dt_s
         tr = t[sl]
-        if r_all is not None and np.isfinite(r_all[sl]).all():
-            r = r_all[sl]
-        elif w.start - a >= 2:
-            r = np.gradient(np.unwrap(c["yaw_rad"][sl]), tr)
-        else:       # one row of history and no yaw rate column: the road's yaw rate
-            r = c["speed_mps"][sl] * np.nan_to_num(geo.kappa[sl])
+        r = r_all[sl]
         sw = np.deg2rad(c["steering_wheel_deg"][sl]) / ratio[j]
         for key, col in (("s", geo.s[sl]), ("d", geo.d[sl]), ("dpsi", geo.dpsi[sl]), ("v", c["speed_mps"][sl]),
                          ("r", r), ("delta", sw)):

@@ -44,7 +44,7 @@ from nlk.plugin.profiles import Profile, load_profile
 from nlk.plugin.vehicle import VehicleParams
 
 from .closedloop import Window, recorded_on, run_windows, vehicle_of  # noqa: F401
-from .roadlog import LogGeometry, build_geometry
+from .roadlog import LogGeometry, build_geometry, yaw_rate_of
 
 #: Channels of the output error: (key in run/recording, label, unit).
 CHANNELS = (("near", "near angle", "rad"), ("far", "far angle", "rad"), ("d", "lateral offset", "m"),
@@ -145,18 +145,20 @@ def estimate_steering_ratio(geo: LogGeometry, vehicle: VehicleParams) -> float:
     measured yaw rate needs in steady cornering, ``delta_f = r (L + K v^2) / v``."""
     c = geo.cols
     v = c["speed_mps"]
-    if "yaw_rate_radps" in c:
-        r = c["yaw_rate_radps"]
-    else:
-        dt = np.gradient(c["time_s"])
-        r = np.gradient(np.unwrap(c["yaw_rad"])) / dt
+    r = yaw_rate_of(c, smooth=True)
     delta = r * (vehicle.wheelbase_m + vehicle.understeer_gradient * v * v) / np.maximum(v, 1.0)
     sel = np.isfinite(geo.kappa) & (np.abs(geo.kappa) > 5e-4) & (v > 5.0)
     if sel.sum() < 100:
         raise NLKError(f"{geo.name}: the sidecar gives no vehicle.steering_ratio and the log has too little "
                        "cornering to estimate it; add it to NAME.meta.json")
     sw = np.deg2rad(c["steering_wheel_deg"][sel])
-    return float(np.sum(sw * delta[sel]) / np.sum(delta[sel] ** 2))
+    ratio = float(np.sum(sw * delta[sel]) / np.sum(delta[sel] ** 2))
+    lo, hi = {f.name: f for f in dataclasses.fields(VehicleParams)}["steering_ratio"].metadata["range"]
+    if not lo <= ratio <= hi:
+        raise NLKError(f"{geo.name}: the steering ratio estimated from the log's yaw rate in curves is {ratio:.2f}, "
+                       f"outside [{lo:g}, {hi:g}] (steering_wheel_deg and yaw_rad/yaw_rate_radps do not agree); "
+                       "give vehicle.steering_ratio in NAME.meta.json")
+    return ratio
 
 
 def make_profile(base: Profile, names, x, noise_std_deg: float = 0.0, name: str | None = None,

@@ -153,6 +153,53 @@ def lane_changes(cols: Mapping, jump_m: float = 1.0) -> np.ndarray:
     return np.flatnonzero(jump) + 1
 
 
+#: Baseline of the yaw-rate estimate from the yaw angle (s): the slope over this window,
+#: centred. A 100 Hz difference of a yaw with 0.2 deg of sensor noise would carry +-0.5 rad/s
+#: of noise; over 1 s the noise is +-0.005 rad/s, a tenth of the yaw rate in a 650 m curve
+#: at 29 m/s.
+YAW_RATE_BASELINE_S = 1.0
+
+
+def yaw_rate_from_yaw(time_s, yaw_rad, baseline_s: float = YAW_RATE_BASELINE_S) -> np.ndarray:
+    """Yaw rate (rad/s) from a yaw angle trace: the slope of the unwrapped yaw between the
+    samples ``baseline_s / 2`` before and after each one (one-sided at the ends).
+
+    Parameters
+    ----------
+    time_s, yaw_rad : ndarray, shape (N,)
+        Increasing sample times (s) and yaw angles (rad).
+    """
+    t = np.asarray(time_s, float)
+    yaw = np.unwrap(np.asarray(yaw_rad, float))
+    n = len(t)
+    if n < 2:
+        return np.zeros(n)
+    lo = np.clip(np.searchsorted(t, t - 0.5 * baseline_s, side="left"), 0, n - 1)
+    hi = np.clip(np.searchsorted(t, t + 0.5 * baseline_s, side="right") - 1, 0, n - 1)
+    same = hi <= lo
+    lo = np.where(same, np.maximum(lo - 1, 0), lo)
+    hi = np.where(same, np.minimum(hi + 1, n - 1), hi)
+    return (yaw[hi] - yaw[lo]) / (t[hi] - t[lo])
+
+
+def yaw_rate_of(cols: Mapping, smooth: bool = False) -> np.ndarray:
+    """The yaw rate of a log (rad/s): its ``yaw_rate_radps`` column (averaged over
+    :data:`YAW_RATE_BASELINE_S` with ``smooth``) or, without one, the slope of its yaw
+    (:func:`yaw_rate_from_yaw`)."""
+    r = cols.get("yaw_rate_radps")
+    if r is None or not np.isfinite(r).all():
+        return yaw_rate_from_yaw(cols["time_s"], cols["yaw_rad"])
+    r = np.asarray(r, float)
+    if not smooth:
+        return r
+    t = np.asarray(cols["time_s"], float)
+    c = np.concatenate([[0.0], np.cumsum(r)])
+    n = len(t)
+    lo = np.clip(np.searchsorted(t, t - 0.5 * YAW_RATE_BASELINE_S, side="left"), 0, n - 1)
+    hi = np.clip(np.searchsorted(t, t + 0.5 * YAW_RATE_BASELINE_S, side="right"), 1, n)
+    return (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
+
+
 @dataclass
 class Segment:
     """A part of a log without lane change, with its own reference line."""

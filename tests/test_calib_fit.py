@@ -1,5 +1,6 @@
 """Closed-loop fit, noise ceiling, NARX, label round trip (short logs; full length: -m long)."""
 
+import numpy as np
 import pytest
 
 from nlk.calibration.fit import fit_profile, noise_ceiling, split_windows
@@ -111,3 +112,36 @@ def test_noise_ceilings_rise_as_the_reference_human_quietens():
         sd = [r["sdlp_m"] for r in mine]
         assert all(b < a for a, b in zip(sd, sd[1:])), (name, sd)
         assert mine[-1]["lateral"] > 95.0       # no noise: only the rebuilt road and the window starts differ
+
+
+def test_yaw_rate_from_a_noisy_yaw_and_a_wrapping_angle():
+    from numpy.testing import assert_allclose
+
+    from nlk.calibration.roadlog import yaw_rate_from_yaw
+
+    rng = np.random.default_rng(0)
+    for rate_hz in (100.0, 10.0):
+        t = np.arange(0.0, 60.0, 1.0 / rate_hz)
+        yaw = (3.0 + 0.05 * t + np.pi) % (2 * np.pi) - np.pi         # crosses +-pi
+        noisy = yaw + np.deg2rad(0.2) * rng.standard_normal(t.size)
+        r = yaw_rate_from_yaw(t, noisy)
+        assert r.shape == t.shape
+        assert_allclose(np.median(r), 0.05, rtol=0, atol=2e-4)
+        assert np.percentile(np.abs(r - 0.05), 95) < 0.012, rate_hz   # a 100 Hz difference: +-0.5
+
+
+def test_steering_ratio_from_a_log_with_a_noisy_yaw_and_no_yaw_rate(short_logs):
+    from nlk.calibration.fit import estimate_steering_ratio
+    from nlk.plugin.errors import NLKError
+    from nlk.plugin.vehicle import VehicleParams
+
+    _, log, _ = short_logs["balanced"]
+    rng = np.random.default_rng(1)
+    cols = {k: v for k, v in log.items() if k != "yaw_rate_radps"}
+    cols["yaw_rad"] = log["yaw_rad"] + np.deg2rad(0.3) * rng.standard_normal(len(log["yaw_rad"]))
+    ratio = estimate_steering_ratio(build_geometry(cols), VehicleParams())
+    assert abs(ratio / 16.0 - 1.0) < 0.08, ratio          # the human's vehicle differs by 4-5 %
+    # a steering trace that has nothing to do with the yaw: one line saying what to add
+    cols["steering_wheel_deg"] = np.full(len(cols["time_s"]), 0.01)
+    with pytest.raises(NLKError, match=r"steering ratio estimated .* give vehicle.steering_ratio"):
+        estimate_steering_ratio(build_geometry(cols), VehicleParams())
