@@ -10,9 +10,17 @@ their own motor noise, seed 0):
 - ``jagged``: steering jaggedness, the std of the steering-wheel angle minus its 1 s
   moving average (deg; the cautious driver's steering is the most jagged).
 
-Each feature is divided by a fixed scale (0.2 m, 0.2 m, 0.15 deg); the label is the nearest
+Each feature is divided by a fixed scale (0.2 m, 0.2 m, 0.3 deg); the label is the nearest
 prototype in that space and the confidence is the softmax of minus the squared distances
 (temperature 1), i.e. near 1 when one prototype is much closer than the others.
+
+Jaggedness counts less than the offsets because it is the feature most moved by what is
+not driving style: perception and sensor noise, moments of inattention, the steering
+sensor's resolution. The prototypes, driven by the model, are smoother than a recording of
+a person with the same profile (measured: a reference human with the balanced profile
+0.65 deg, its prototype 0.36 deg). With a scale of 0.15 deg one balanced short log in 21
+test logs was labelled cautious; with 0.3 deg all 21 (short and tight roads, three seeds,
+the six samples) get their labels, with a confidence of at least 0.90.
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ import numpy as np
 
 from nlk.calibration.metrics import curve_metrics
 
-SCALES = {"inside_m": 0.2, "swing_m": 0.2, "jagged": 0.15}
+SCALES = {"inside_m": 0.2, "swing_m": 0.2, "jagged": 0.3}
 LABELS = ("balanced", "cautious", "aggressive")
 
 

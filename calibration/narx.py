@@ -59,12 +59,23 @@ class _Model:
 
 @dataclass
 class NARX(_Model):
-    """Polynomial NARX, output-error fitted. ``y_k = sum a_i y_{k-i} + sum_j theta . phi(u_{k-nk-j})``."""
+    """Polynomial NARX, output-error fitted. ``y_k = sum a_i y_{k-i} + sum_j theta . phi(u_{k-nk-j})``.
+
+    The default order (na 2, nb 4, nk 0, odd terms up to degree 4) was chosen on balanced
+    and aggressive drives of the test highway (two seeds) and checked on 15 other logs
+    (other seeds, the cautious driver, a road of 250-400 m curves at 20 m/s, the six
+    samples): validation Match % (L2) mean 78.2, lowest 48.2, where the earlier order
+    (2, 6, 1, 3) gave mean 68.8 and lowest -33.6 on them. With six lags of 38 parameters
+    the output-error fit finds models that match the estimation curves equally well and
+    differ by up to 17 points on the validation curves (a 0.4 mrad change of the near angle
+    was enough); without the one-sample input delay the angles of the current sample enter
+    (the inputs are exogenous, so this is no algebraic loop).
+    """
 
     na: int = 2
-    nb: int = 6
-    nk: int = 1
-    degree: int = 3
+    nb: int = 4
+    nk: int = 0
+    degree: int = 4
     theta: np.ndarray | None = None
     sc: dict | None = None
     fit_time_s: float = 0.0

@@ -44,6 +44,18 @@ GEOMETRY_COLUMNS = ("time_s", "x_m", "y_m", "x_ref_m", "y_ref_m", "yaw_rad", "sp
                     "steering_wheel_deg")
 OPTIONAL_GEOMETRY_COLUMNS = ("lane_index", "lane_width_m", "yaw_rate_radps")
 
+#: Gaussian smoothing of a log's reference points along the line (m, the Gaussian's sigma).
+#: Measured reference points (a camera's lane offset subtracted from a GNSS position) carry
+#: centimetres of noise; a 1 m polyline through them turns by about 0.02 rad per vertex at
+#: 1 cm of noise, far more than a 300 m curve (0.003 rad/m).
+REFERENCE_SMOOTHING_M = 2.0
+
+#: Moving average over the curvature of a rebuilt line (m). The driver's anticipatory
+#: feedforward steers with the curvature ahead; unsmoothed, the turning angle per vertex of
+#: points sampled from a polyline is a comb (+-25 % in a 650 m curve of the test highway)
+#: and that of measured points is noise.
+CURVATURE_SMOOTHING_M = 10.0
+
 #: Near distance and far preview of the *measured* angles (seed: ln = 7.5 m; 4 s preview).
 NEAR_DISTANCE_M = 7.5
 FAR_PREVIEW_S = 4.0
@@ -139,6 +151,30 @@ def decimate_polyline(x, y, min_spacing_m: float = 1.0) -> np.ndarray:
     elif keep[-1] != len(x) - 1 and len(keep) > 1:
         keep[-1] = len(x) - 1
     return keep
+
+
+def smooth_polyline(points: np.ndarray, sigma_m: float) -> np.ndarray:
+    """A polyline smoothed with a Gaussian of ``sigma_m`` (m) along it.
+
+    The points (shape (N, 2)) should be about evenly spaced (:func:`decimate_polyline`). The
+    ends are padded by point reflection, so a straight end stays straight. On an arc of
+    radius R the smoothed line lies about ``sigma_m**2 / (2 R)`` inside (2 m: 3 mm at 620 m).
+    """
+    pts = np.asarray(points, float)
+    n = len(pts)
+    if sigma_m <= 0 or n < 5:
+        return pts
+    spacing = float(np.median(np.hypot(*np.diff(pts, axis=0).T)))
+    sig = sigma_m / max(spacing, 1e-9)
+    half = int(min(math.ceil(3.0 * sig), n - 2))
+    if half < 1:
+        return pts
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / sig) ** 2)
+    k /= k.sum()
+    head = 2.0 * pts[0] - pts[half:0:-1]
+    tail = 2.0 * pts[-1] - pts[-2:-half - 2:-1]
+    ext = np.concatenate([head, pts, tail])
+    return np.column_stack([np.convolve(ext[:, c], k, mode="valid") for c in range(2)])
 
 
 def lane_changes(cols: Mapping, jump_m: float = 1.0) -> np.ndarray:
@@ -261,7 +297,9 @@ class LogGeometry:
 
 def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s: float = FAR_PREVIEW_S,
                    min_spacing_m: float = 1.0, margin_s: float = 5.0, min_segment_s: float = 10.0,
-                   chunk: int = 20_000, full: bool = True, columns=None) -> LogGeometry:
+                   chunk: int = 20_000, full: bool = True, columns=None,
+                   reference_smoothing_m: float = REFERENCE_SMOOTHING_M,
+                   curvature_smoothing_m: float = CURVATURE_SMOOTHING_M) -> LogGeometry:
     """Geometry of a log from its own reference points.
 
     Parameters
@@ -283,6 +321,9 @@ def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s:
     columns : sequence of str, optional
         Optional columns to read from a file (default all of
         :data:`OPTIONAL_GEOMETRY_COLUMNS`).
+    reference_smoothing_m, curvature_smoothing_m : float
+        Smoothing of the rebuilt line (m), see :data:`REFERENCE_SMOOTHING_M` and
+        :data:`CURVATURE_SMOOTHING_M`; 0 turns it off.
     """
     if columns is not None and isinstance(log, (str, Path)):
         cols, meta = load_columns(log, optional=tuple(columns))
@@ -316,8 +357,9 @@ def build_geometry(log, near_distance_m: float = NEAR_DISTANCE_M, far_preview_s:
         if len(keep) < 3:
             continue
         w = width_all[a:b][keep] if width_all is not None else default_w
-        lid = lines.add(np.column_stack([xr[keep], yr[keep]]), w, name=f"{name} segment {len(segments)}",
-                        build=False)
+        pts = smooth_polyline(np.column_stack([xr[keep], yr[keep]]), reference_smoothing_m)
+        lid = lines.add(pts, w, name=f"{name} segment {len(segments)}", build=False,
+                        curvature_smoothing_m=curvature_smoothing_m)
         lane = int(cols["lane_index"][a]) if "lane_index" in cols else 0
         seg = Segment(len(segments), a, b, lid, lane)
         segments.append(seg)

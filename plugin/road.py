@@ -19,6 +19,8 @@ an integer id); :class:`ReferenceLine` is one line with the same methods.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import RoadError
@@ -61,7 +63,7 @@ class RoadLines:
 
     # ----------------------------------------------------------------- construction
     def add(self, points, lane_width_m=4.0, name: str = "", left_clearance_m: float = 0.0,
-            right_clearance_m: float = 0.0, build: bool = True) -> int:
+            right_clearance_m: float = 0.0, build: bool = True, curvature_smoothing_m: float = 0.0) -> int:
         """Add a lane centre polyline; returns its line id.
 
         Parameters
@@ -80,8 +82,14 @@ class RoadLines:
             Append the line to the lookup arrays now (default). Adding many lines at once,
             pass False and call :meth:`build` once after the last: the arrays are then sized
             exactly, without the spare room of one-at-a-time growth.
+        curvature_smoothing_m : float
+            Length of a moving average over the curvature (m; 0: none), for lines rebuilt from
+            sampled or measured points (a log's reference points), whose turning angle per
+            vertex is noisy. Positions and heading are not changed.
         """
         where = name or f"line {len(self._parts)}"
+        if not (math.isfinite(curvature_smoothing_m) and curvature_smoothing_m >= 0):
+            raise RoadError(f"{where}: curvature_smoothing_m must be finite and >= 0, got {curvature_smoothing_m}")
         pts = _clean_polyline(points, where)
         width = np.asarray(lane_width_m, dtype=float)
         if width.ndim == 0:
@@ -96,6 +104,11 @@ class RoadLines:
         if not np.all(np.isfinite(width)) or np.any(width <= 0):
             raise RoadError(f"{where}: lane width must be positive and finite")
         part = self._grid(pts, width)
+        n_avg = int(round(curvature_smoothing_m / self.spacing_m))
+        if n_avg > 1 and part["k"].size > n_avg:
+            k = part["k"]
+            part["k"] = np.convolve(np.pad(k, (n_avg // 2, n_avg - 1 - n_avg // 2), mode="edge"),
+                                    np.ones(n_avg) / n_avg, mode="valid")
         part["lc"] = float(left_clearance_m)
         part["rc"] = float(right_clearance_m)
         self._parts.append(part)

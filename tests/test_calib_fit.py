@@ -88,7 +88,8 @@ def test_free_run_starts_from_the_recorded_driver_state():
 
     h = ReferenceHuman("aggressive", HumanTraits(perception_noise_rad=0.0, inattention_per_min=0.0))
     h.profile = h.noise_free_profile()
-    geo = build_geometry(record([h], SHORT, [29.06], seed=3)[0])
+    # the road exactly as recorded (no smoothing), so that only the start state differs
+    geo = build_geometry(record([h], SHORT, [29.06], seed=3)[0], reference_smoothing_m=0.0, curvature_smoothing_m=0.0)
     _, val = split_windows(geo)
     warm = match_table(evaluate(geo, val, [h.profile], h.vehicle))
     cold = match_table(evaluate(geo, val, [h.profile], h.vehicle, warmup_s=0.0))
@@ -145,3 +146,27 @@ def test_steering_ratio_from_a_log_with_a_noisy_yaw_and_no_yaw_rate(short_logs):
     cols["steering_wheel_deg"] = np.full(len(cols["time_s"]), 0.01)
     with pytest.raises(NLKError, match=r"steering ratio estimated .* give vehicle.steering_ratio"):
         estimate_steering_ratio(build_geometry(cols), VehicleParams())
+
+
+@pytest.mark.parametrize("name", ["balanced", "aggressive"])
+def test_label_and_fit_with_measured_reference_points(short_logs, name):
+    """Field logs: a reference point measured (GNSS position less a camera's lane offset)
+    carries centimetres of noise, and so does the position; the rebuilt road is smoothed so
+    that the built-ins driven over it (the label's prototypes) and the fit do not steer with
+    that noise."""
+    h, log, _ = short_logs[name]
+    rng = np.random.default_rng(3)
+    cols = dict(log)
+    n = len(cols["time_s"])
+    for k, sd in (("x_m", 0.02), ("y_m", 0.02), ("x_ref_m", 0.01), ("y_ref_m", 0.01)):
+        cols[k] = cols[k] + sd * rng.standard_normal(n)
+    cols["yaw_rad"] = cols["yaw_rad"] + np.deg2rad(0.2) * rng.standard_normal(n)
+    del cols["yaw_rate_radps"]
+    geo = build_geometry(cols)
+    assert len(geo.curves) == 4
+    lab = label(geo)
+    assert lab["label"] == name, lab["features"]
+    res = fit_profile(None, geometry=geo, max_nfev=4, noise=False)
+    ceil = noise_ceiling(geo, h)
+    for ch in ("near angle", "far angle", "lateral offset"):
+        assert res.validation[ch]["L2"] >= ceil[ch]["L2"] - 5.0, ch
