@@ -11,6 +11,19 @@ from __future__ import annotations
 import time
 
 
+def _road(quick: bool):
+    """The benchmarks' road: the test highway's right lane, or (``quick``) 3 curves."""
+    if quick:
+        from nlk.plugin.road import sections_polyline
+
+        return sections_polyline([("straight", 500, 0), ("curve", 880, 740.0), ("straight", 400, 0),
+                                  ("curve", 880, -650.0), ("straight", 400, 0), ("curve", 880, 860.0),
+                                  ("straight", 400, 0)])
+    from nlk.networks import lane_centerline
+
+    return lane_centerline(0)
+
+
 def run(quick: bool = False, out=print, profile: bool = False) -> dict:
     """Run the benchmark and print its figures; ``profile`` prints a cProfile top list."""
     from .fit import fit_profile, noise_ceiling, split_windows
@@ -20,16 +33,7 @@ def run(quick: bool = False, out=print, profile: bool = False) -> dict:
 
     human = ReferenceHuman("balanced")
     t0 = time.perf_counter()
-    if quick:
-        from nlk.plugin.road import sections_polyline
-
-        road = sections_polyline([("straight", 500, 0), ("curve", 880, 740.0), ("straight", 400, 0),
-                                  ("curve", 880, -650.0), ("straight", 400, 0), ("curve", 880, 860.0),
-                                  ("straight", 400, 0)])
-    else:
-        from nlk.networks import lane_centerline
-
-        road = lane_centerline(0)
+    road = _road(quick)
     log = record([human], road, [29.0576], seed=1)[0]
     t_rec = time.perf_counter() - t0
     minutes = (log["time_s"][-1] - log["time_s"][0]) / 60.0
@@ -106,16 +110,7 @@ def ceilings(quick: bool = False, out=print, narx: bool = True) -> list[dict]:
     from .reference_human import HumanTraits, ReferenceHuman, record
     from .roadlog import build_geometry
 
-    if quick:
-        from nlk.plugin.road import sections_polyline
-
-        road = sections_polyline([("straight", 500, 0), ("curve", 880, 740.0), ("straight", 400, 0),
-                                  ("curve", 880, -650.0), ("straight", 400, 0), ("curve", 880, 860.0),
-                                  ("straight", 400, 0)])
-    else:
-        from nlk.networks import lane_centerline
-
-        road = lane_centerline(0)
+    road = _road(quick)
     base_traits = HumanTraits()
     rows = []
     out("noise ceilings (validation, free run, L2) against the reference human's noise scale")
