@@ -1145,16 +1145,33 @@ def _pid_alive(pid: int) -> bool:
 
 @contextmanager
 def _signals_deferred():
-    """Hold back SIGINT and SIGTERM in the main thread for the block (POSIX); a signal that
-    arrives meanwhile is delivered, and its handler runs, when the block ends."""
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+    """Hold back SIGINT and SIGTERM for the block (main thread); a signal that arrives
+    meanwhile is raised again, to the handler in place before, when the block ends.
+
+    The Python handlers are swapped, not the thread's signal mask: a process-directed signal
+    goes to any thread that does not block it (numba's or libsumo's workers), and CPython
+    then runs the handler in the main thread at once, mask or not."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    got: list[int] = []
+
+    def hold(signum, frame):
+        got.append(signum)
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, hold)
+        except (ValueError, OSError):     # not settable here: leave it as it is
+            pass
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(got):
+            signal.raise_signal(sig)
 
 
 class LogWriter:

@@ -754,12 +754,23 @@ def test_ctrl_c_right_after_a_write_writes_no_row_twice(tmp_path, monkeypatch):
             fired.append(True)
             _os.kill(_os.getpid(), _signal.SIGINT)
 
+    import threading
+
     p = tmp_path / "int.csv"
     w = LogWriter(p, REQUIRED_COLUMNS, flush_every_rows=100)
     monkeypatch.setattr(LogWriter, "_write_all", write_then_signal)     # after the header
-    with pytest.raises(KeyboardInterrupt):
-        w.append(_block(0))                 # written, then Ctrl-C
-        w.append(_block(1))
+    # another thread is alive, as numba's or libsumo's workers are in a run: the OS may hand
+    # the signal to it (CI showed it: a thread-mask deferral let the interrupt through)
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            w.append(_block(0))                 # written, then Ctrl-C
+            w.append(_block(1))
+    finally:
+        stop.set()
+        other.join()
     assert fired and w.rows_written == 100  # the interrupt came after the bookkeeping
     w.append(_block(1))
     w.append(_block(2))
