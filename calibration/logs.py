@@ -1161,6 +1161,8 @@ def _signals_deferred():
 
     old = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) is None:   # a handler set outside Python: cannot be restored
+            continue
         try:
             old[sig] = signal.signal(sig, hold)
         except (ValueError, OSError):     # not settable here: leave it as it is
