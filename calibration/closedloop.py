@@ -99,14 +99,19 @@ def run_windows(geo: LogGeometry, windows: Sequence[Window], profiles: Sequence[
     # integrate, so the free run starts from the recorded state with the driver's delay
     # line, lag and integral in the state that history gives them
     K = max(int(round((WARMUP_S if warmup_s is None else warmup_s) / dt_s)), 0)
-    forced = _forced_states(geo, windows, K, dt_s, fleet.driver.ratio[:W])
+    forced = _forced_states(geo, windows, K, dt_s)
+    ratio = fleet.driver.ratio         # each vehicle's own steering ratio (P x W vehicles)
+
+    def wheel(k):                      # the recorded front wheel angles at warm-up step k (rad)
+        return np.deg2rad(np.tile(forced["sw"][k], P)) / ratio
+
     f0 = {k: np.tile(a[0], P) for k, a in forced.items()}
-    fleet.place(f0["s"], f0["d"], f0["dpsi"], f0["v"], yaw_rate_radps=f0["r"], steering_rad=f0["delta"])
+    fleet.place(f0["s"], f0["d"], f0["dpsi"], f0["v"], yaw_rate_radps=f0["r"], steering_rad=wheel(0))
     drv = fleet.driver
     miss = np.zeros(n)
     for k in range(1, K + 1):
         fleet.step(np.tile(forced["v"][k - 1], P))
-        want = np.tile(forced["delta"][k], P)
+        want = wheel(k)
         # the PI output that would have given the recorded wheel angle through the lag,
         # less the one the driver gave: the part of the (slow, unobservable) integral
         # that the start state got wrong
@@ -163,25 +168,24 @@ def run_windows(geo: LogGeometry, windows: Sequence[Window], profiles: Sequence[
     return out
 
 
-def _forced_states(geo: LogGeometry, windows, K: int, dt_s: float, ratio) -> dict:
+def _forced_states(geo: LogGeometry, windows, K: int, dt_s: float) -> dict:
     """The recorded state at the ``K + 1`` times ``t_start - K dt .. t_start`` of every
     window (held at its segment's first row before it): arrays of shape (K + 1, W) of
     ``s``, ``d``, ``dpsi``, ``v``, ``r`` (yaw rate, from the log or the yaw's slope) and
-    ``delta`` (front wheel angle, the steering wheel over ``ratio``, shape (W,))."""
+    ``sw`` (steering wheel angle, deg)."""
     c = geo.cols
     t = c["time_s"]
     r_all = yaw_rate_of(c)
     W = len(windows)
-    out = {k: np.empty((K + 1, W)) for k in ("s", "d", "dpsi", "v", "r", "delta")}
+    out = {k: np.empty((K + 1, W)) for k in ("s", "d", "dpsi", "v", "r", "sw")}
     for j, w in enumerate(windows):
         a = geo.segments[w.segment].start
         sl = slice(a, w.start + 1)
         tt = t[w.start] + (np.arange(K + 1) - K) * dt_s
         tr = t[sl]
         r = r_all[sl]
-        sw = np.deg2rad(c["steering_wheel_deg"][sl]) / ratio[j]
         for key, col in (("s", geo.s[sl]), ("d", geo.d[sl]), ("dpsi", geo.dpsi[sl]), ("v", c["speed_mps"][sl]),
-                         ("r", r), ("delta", sw)):
+                         ("r", r), ("sw", c["steering_wheel_deg"][sl])):
             out[key][:, j] = np.interp(tt, tr, col)
     return out
 

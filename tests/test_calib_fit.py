@@ -170,3 +170,21 @@ def test_label_and_fit_with_measured_reference_points(short_logs, name):
     ceil = noise_ceiling(geo, h)
     for ch in ("near angle", "far angle", "lateral offset"):
         assert res.validation[ch]["L2"] >= ceil[ch]["L2"] - 5.0, ch
+
+
+def test_free_run_starts_at_the_recorded_steering_wheel_whatever_the_ratio(short_logs):
+    import dataclasses
+
+    from numpy.testing import assert_allclose
+
+    from nlk.calibration.closedloop import run_windows
+    from nlk.plugin.profiles import load_profile
+
+    _, _, geo = short_logs["balanced"]
+    _, val = split_windows(geo)
+    base = load_profile("balanced")
+    profs = [dataclasses.replace(base, vehicle_overrides={"steering_ratio": r}) for r in (12.0, 16.0, 20.0)]
+    runs = run_windows(geo, val, profs, record_every=1)
+    for w, o in zip(val, runs):
+        want = geo.cols["steering_wheel_deg"][w.start]
+        assert_allclose(o["sw"][0], [want] * 3, rtol=0, atol=1e-9)
