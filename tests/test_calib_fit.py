@@ -188,3 +188,21 @@ def test_free_run_starts_at_the_recorded_steering_wheel_whatever_the_ratio(short
     for w, o in zip(val, runs):
         want = geo.cols["steering_wheel_deg"][w.start]
         assert_allclose(o["sw"][0], [want] * 3, rtol=0, atol=1e-9)
+
+
+def test_shooting_pieces_cover_each_window(short_logs):
+    from nlk.calibration.fit import shooting_windows
+
+    _, _, geo = short_logs["aggressive"]
+    est, _ = split_windows(geo)
+    t = geo.cols["time_s"]
+    pieces = shooting_windows(geo, est, 10.0)
+    for w in est:
+        mine = [p for p in pieces if w.start <= p.start < w.stop]
+        assert mine[0].start == w.start and mine[-1].stop == w.stop
+        assert all(a.stop == b.start for a, b in zip(mine, mine[1:]))          # no gap, no overlap
+        lengths = [t[p.stop - 1] - t[p.start] for p in mine]
+        assert len(mine) >= 3 and all(7.0 < x < 13.0 for x in lengths), lengths
+    assert shooting_windows(geo, est, 1e9) == [type(w)(w.segment, w.start, w.stop, w.curves) for w in est]
+    with pytest.raises(ValueError, match="horizon_s must be positive"):
+        fit_profile(None, geometry=geo, horizon_s=0.0)
