@@ -100,15 +100,13 @@ def ceilings(quick: bool = False, out=print, narx: bool = True) -> list[dict]:
     """
     import dataclasses
 
-    import numpy as np
-
     from nlk.plugin.profiles import load_profile
 
     from .fit import noise_ceiling, split_windows
-    from .metrics import straight_mask
+    from .metrics import sdlp
     from .narx import identify
     from .reference_human import HumanTraits, ReferenceHuman, record
-    from .roadlog import build_geometry
+    from .roadlog import build_geometry, straight_rows
 
     road = _road(quick)
     base_traits = HumanTraits()
@@ -125,11 +123,11 @@ def ceilings(quick: bool = False, out=print, narx: bool = True) -> list[dict]:
             human = ReferenceHuman(dataclasses.replace(prof, driver=drv), traits)
             geo = build_geometry(record([human], road, [29.0576], seed=11)[0])
             c = noise_ceiling(geo, human)
-            sdlp = float(np.std(geo.d[straight_mask(geo.s, geo.curves)]))
+            sd = sdlp(geo.d[straight_rows(geo)])
             nx = identify(geo, *split_windows(geo))["narx"]["validation"]["L2"] if narx else float("nan")
             row = {"profile": name, "scale": f, "near": c["near angle"]["L2"], "far": c["far angle"]["L2"],
-                   "lateral": c["lateral offset"]["L2"], "sdlp_m": round(sdlp, 3), "narx": nx}
+                   "lateral": c["lateral offset"]["L2"], "sdlp_m": round(sd, 3), "narx": nx}
             rows.append(row)
-            out(f"  {name:10s} {f:5.2f} {row['near']:6.1f} {row['far']:6.1f} {row['lateral']:7.1f} {sdlp:7.3f} "
+            out(f"  {name:10s} {f:5.2f} {row['near']:6.1f} {row['far']:6.1f} {row['lateral']:7.1f} {sd:7.3f} "
                 f"{nx:6.1f}")
     return rows

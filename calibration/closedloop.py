@@ -107,18 +107,16 @@ def run_windows(geo: LogGeometry, windows: Sequence[Window], profiles: Sequence[
 
     f0 = {k: np.tile(a[0], P) for k, a in forced.items()}
     fleet.place(f0["s"], f0["d"], f0["dpsi"], f0["v"], yaw_rate_radps=f0["r"], steering_rad=wheel(0))
-    drv = fleet.driver
     miss = np.zeros(n)
     for k in range(1, K + 1):
         fleet.step(np.tile(forced["v"][k - 1], P))
         want = wheel(k)
-        # the PI output that would have given the recorded wheel angle through the lag,
-        # less the one the driver gave: the part of the (slow, unobservable) integral
-        # that the start state got wrong
-        miss += (want - drv.delta_f) / drv.lag_alpha
+        # the PI output that would have given the recorded wheel angle, less the one the
+        # driver gave: the part of the (slow, unobservable) integral the start state got wrong
+        miss += fleet.driver.output_shortfall(want)
         fleet.set_state(*(np.tile(forced[c][k], P) for c in ("s", "d", "dpsi", "v", "r")), steering_rad=want)
     if K:
-        drv.integral = np.clip(drv.integral + miss / K, -drv.integral_limit, drv.integral_limit)
+        fleet.driver.shift_integral(miss / K)
     fleet.step_count = 0
     nrec = steps // record_every + 1
     names = ("x", "y", "yaw", "sw", "s", "d", "r", "beta", "dstar")
@@ -171,22 +169,19 @@ def run_windows(geo: LogGeometry, windows: Sequence[Window], profiles: Sequence[
 def _forced_states(geo: LogGeometry, windows, K: int, dt_s: float) -> dict:
     """The recorded state at the ``K + 1`` times ``t_start - K dt .. t_start`` of every
     window (held at its segment's first row before it): arrays of shape (K + 1, W) of
-    ``s``, ``d``, ``dpsi``, ``v``, ``r`` (yaw rate, from the log or the yaw's slope) and
-    ``sw`` (steering wheel angle, deg)."""
-    c = geo.cols
-    t = c["time_s"]
-    r_all = yaw_rate_of(c)
-    W = len(windows)
-    out = {k: np.empty((K + 1, W)) for k in ("s", "d", "dpsi", "v", "r", "sw")}
+    ``s``, ``d``, ``dpsi``, ``v``, ``r`` (yaw rate: the log's column, else the slope of the
+    yaw, :func:`~nlk.calibration.roadlog.yaw_rate_of`) and ``sw`` (steering wheel, deg)."""
+    t = geo.cols["time_s"]
+    r_all = yaw_rate_of(geo.cols)
+    out = {k: np.empty((K + 1, len(windows))) for k in ("s", "d", "dpsi", "v", "r", "sw")}
     for j, w in enumerate(windows):
-        a = geo.segments[w.segment].start
-        sl = slice(a, w.start + 1)
-        tt = t[w.start] + (np.arange(K + 1) - K) * dt_s
-        tr = t[sl]
-        r = r_all[sl]
-        for key, col in (("s", geo.s[sl]), ("d", geo.d[sl]), ("dpsi", geo.dpsi[sl]), ("v", c["speed_mps"][sl]),
-                         ("r", r), ("sw", c["steering_wheel_deg"][sl])):
-            out[key][:, j] = np.interp(tt, tr, col)
+        # the rows from just before the warm-up (or the segment's first row) to the start
+        a = max(geo.segments[w.segment].start, int(np.searchsorted(t, t[w.start] - K * dt_s)) - 1)
+        t_rel = t[w.start] - t[a] + (np.arange(K + 1) - K) * dt_s
+        rec = recorded_on(geo, Window(w.segment, a, w.start + 1), t_rel)
+        for key in ("s", "d", "dpsi", "v", "sw"):
+            out[key][:, j] = rec[key]
+        out["r"][:, j] = np.interp(t_rel, t[a:w.start + 1] - t[a], r_all[a:w.start + 1])
     return out
 
 

@@ -111,7 +111,7 @@ SHOOTING_HORIZON_S = 10.0
 
 def shooting_windows(geo: LogGeometry, windows, horizon_s: float) -> list[Window]:
     """``windows`` cut into consecutive pieces of about ``horizon_s`` (s) each (a window
-    shorter than 1.5 ``horizon_s`` stays whole)."""
+    shorter than 1.5 ``horizon_s`` stays whole; ``inf``: all whole)."""
     t = geo.cols["time_s"]
     out = []
     for w in windows:
@@ -225,16 +225,21 @@ class LogPart:
     vehicle: VehicleParams
     steering_ratio: float
     steering_ratio_source: str
-    #: the estimation windows cut into multiple-shooting pieces (set by :func:`fit_profile`)
-    shooting: list = field(default_factory=list)
+    #: the estimation windows cut into the multiple-shooting pieces of the fit's objective
+    shooting: list
 
     @property
     def name(self) -> str:
         return self.geo.name
 
 
-def make_part(geo: LogGeometry, vehicle: VehicleParams | None = None) -> LogPart:
-    """Split a log's curves and find its vehicle and steering ratio (sidecar, else estimated)."""
+def make_part(geo: LogGeometry, vehicle: VehicleParams | None = None,
+              horizon_s: float = SHOOTING_HORIZON_S) -> LogPart:
+    """Split a log's curves, cut the estimation curves into pieces of ``horizon_s`` (s;
+    :func:`shooting_windows`) and find the vehicle and steering ratio (sidecar, else
+    estimated)."""
+    if not horizon_s > 0:
+        raise ValueError(f"fit_profile: horizon_s must be positive, got {horizon_s}")
     est, val = split_windows(geo)
     veh = vehicle if vehicle is not None else vehicle_of(geo)
     v = geo.meta.get("vehicle") if isinstance(geo.meta, dict) else None
@@ -242,7 +247,8 @@ def make_part(geo: LogGeometry, vehicle: VehicleParams | None = None) -> LogPart
         ratio, src = float(v["steering_ratio"]), "sidecar"
     else:
         ratio, src = estimate_steering_ratio(geo, veh), "estimated from yaw rate in curves"
-    return LogPart(geo, est, val, veh.replace(steering_ratio=ratio), ratio, src)
+    return LogPart(geo, est, val, veh.replace(steering_ratio=ratio), ratio, src,
+                   shooting_windows(geo, est, horizon_s))
 
 
 def evaluate_parts(parts, which: str, profiles, seed: int = 0) -> Evaluation:
@@ -442,12 +448,7 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
         geos = [build_geometry(lg) for lg in logs]
     else:
         geos = list(geometry) if isinstance(geometry, (list, tuple)) else [geometry]
-    parts = [make_part(g, vehicle) for g in geos]
-    if not horizon_s > 0:
-        raise ValueError(f"fit_profile: horizon_s must be positive, got {horizon_s}")
-    for pt in parts:
-        pt.shooting = shooting_windows(pt.geo, pt.estimation, horizon_s) if math.isfinite(horizon_s) \
-            else list(pt.estimation)
+    parts = [make_part(g, vehicle, horizon_s) for g in geos]
     names = tuple(names)
     spec = {p[1]: p for p in PARAMS}
     lo = np.array([spec[k][2] for k in names])

@@ -196,6 +196,14 @@ def lane_changes(cols: Mapping, jump_m: float = 1.0) -> np.ndarray:
 YAW_RATE_BASELINE_S = 1.0
 
 
+def _centred_rows(t: np.ndarray, baseline_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each sample time, the first and last row within ``baseline_s / 2`` of it."""
+    n = len(t)
+    lo = np.clip(np.searchsorted(t, t - 0.5 * baseline_s, side="left"), 0, n - 1)
+    hi = np.clip(np.searchsorted(t, t + 0.5 * baseline_s, side="right") - 1, 0, n - 1)
+    return lo, hi
+
+
 def yaw_rate_from_yaw(time_s, yaw_rad, baseline_s: float = YAW_RATE_BASELINE_S) -> np.ndarray:
     """Yaw rate (rad/s) from a yaw angle trace: the slope of the unwrapped yaw between the
     samples ``baseline_s / 2`` before and after each one (one-sided at the ends).
@@ -210,8 +218,7 @@ def yaw_rate_from_yaw(time_s, yaw_rad, baseline_s: float = YAW_RATE_BASELINE_S) 
     n = len(t)
     if n < 2:
         return np.zeros(n)
-    lo = np.clip(np.searchsorted(t, t - 0.5 * baseline_s, side="left"), 0, n - 1)
-    hi = np.clip(np.searchsorted(t, t + 0.5 * baseline_s, side="right") - 1, 0, n - 1)
+    lo, hi = _centred_rows(t, baseline_s)
     same = hi <= lo
     lo = np.where(same, np.maximum(lo - 1, 0), lo)
     hi = np.where(same, np.minimum(hi + 1, n - 1), hi)
@@ -228,12 +235,9 @@ def yaw_rate_of(cols: Mapping, smooth: bool = False) -> np.ndarray:
     r = np.asarray(r, float)
     if not smooth:
         return r
-    t = np.asarray(cols["time_s"], float)
+    lo, hi = _centred_rows(np.asarray(cols["time_s"], float), YAW_RATE_BASELINE_S)
     c = np.concatenate([[0.0], np.cumsum(r)])
-    n = len(t)
-    lo = np.clip(np.searchsorted(t, t - 0.5 * YAW_RATE_BASELINE_S, side="left"), 0, n - 1)
-    hi = np.clip(np.searchsorted(t, t + 0.5 * YAW_RATE_BASELINE_S, side="right"), 1, n)
-    return (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
+    return (c[hi + 1] - c[lo]) / (hi + 1 - lo)
 
 
 @dataclass

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import check_ranges, param
+from .road import moving_average
 
 
 @dataclass(frozen=True)
@@ -212,8 +213,7 @@ def find_curves(s: np.ndarray, kappa: np.ndarray, smooth_m: float = 20.0, thresh
     if len(s) < 3:
         return []
     ds = s[1] - s[0]
-    n = max(int(round(smooth_m / ds)), 1)
-    k = np.convolve(np.pad(kappa, (n // 2, n - 1 - n // 2), mode="edge"), np.ones(n) / n, mode="valid")
+    k = moving_average(kappa, int(round(smooth_m / ds)))
     sign = np.where(k > threshold, 1, np.where(k < -threshold, -1, 0))
     # runs of one nonzero sign: [start, end] grid indices
     change = np.flatnonzero(np.diff(sign)) + 1
@@ -486,6 +486,16 @@ class DriverArray:
         self.delta_f = np.broadcast_to(np.asarray(delta_f_rad, float), (self.n,)).copy()
         self.integral = self.delta_f.copy() if integral is None else np.broadcast_to(
             np.asarray(integral, float), (self.n,)).copy()
+
+    def output_shortfall(self, delta_f_rad) -> np.ndarray:
+        """How much more PI output (rad, shape (N,)) the last step needed for the front wheel
+        to reach ``delta_f_rad`` through the neuromuscular lag from where it started (it now
+        stands at :attr:`delta_f`); rate and angle limits aside."""
+        return (np.asarray(delta_f_rad, float) - self.delta_f) / self.lag_alpha
+
+    def shift_integral(self, d_rad) -> None:
+        """Add ``d_rad`` (rad, shape (N,) or scalar) to the integral, within its limits."""
+        self.integral = np.clip(self.integral + d_rad, -self.integral_limit, self.integral_limit)
 
     def step(self, e_near: np.ndarray, e_far: np.ndarray, feedforward: np.ndarray, hold=None) -> np.ndarray:
         """One step: push the current inputs, act on the delayed ones.

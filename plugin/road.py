@@ -30,6 +30,15 @@ from .errors import RoadError
 TRACK_TOLERANCE_M = 0.3
 
 
+def moving_average(a, n: int) -> np.ndarray:
+    """Centred moving average of ``a`` over ``n`` samples, the ends padded with the edge
+    values (same length as ``a``; a copy of ``a`` for ``n <= 1``)."""
+    a = np.asarray(a, float)
+    if n <= 1:
+        return a.copy()
+    return np.convolve(np.pad(a, (n // 2, n - 1 - n // 2), mode="edge"), np.ones(n) / n, mode="valid")
+
+
 def _clean_polyline(points, where: str) -> np.ndarray:
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2:
@@ -105,10 +114,8 @@ class RoadLines:
             raise RoadError(f"{where}: lane width must be positive and finite")
         part = self._grid(pts, width)
         n_avg = int(round(curvature_smoothing_m / self.spacing_m))
-        if n_avg > 1 and part["k"].size > n_avg:
-            k = part["k"]
-            part["k"] = np.convolve(np.pad(k, (n_avg // 2, n_avg - 1 - n_avg // 2), mode="edge"),
-                                    np.ones(n_avg) / n_avg, mode="valid")
+        if part["k"].size > n_avg:
+            part["k"] = moving_average(part["k"], n_avg)
         part["lc"] = float(left_clearance_m)
         part["rc"] = float(right_clearance_m)
         self._parts.append(part)
@@ -426,15 +433,7 @@ class RoadLines:
 
     def smoothed_curvature(self, line: int, window_m: float) -> np.ndarray:
         """Curvature of one line on its grid, averaged over a centred window (1/m)."""
-        p = self._parts[line]
-        k = p["k"]
-        n = max(int(round(window_m / self.spacing_m)), 1)
-        if n <= 1:
-            return k.copy()
-        kernel = np.ones(n) / n
-        pad = n // 2
-        kp = np.pad(k, (pad, n - 1 - pad), mode="edge")
-        return np.convolve(kp, kernel, mode="valid")
+        return moving_average(self._parts[line]["k"], int(round(window_m / self.spacing_m)))
 
 
 class ReferenceLine:
