@@ -65,8 +65,11 @@ def test_equivalence_with_offline_and_step_lengths(tmp_path, dist):
     off = simulate(highway_road(0), ["aggressive"], V75, seed=3, keys=["ego"],
                    start_s=float(df.s_m.iloc[0]), end_s=float(df.s_m.iloc[-1])).logs[0]
     for step, (d, _) in runs.items():
-        assert _rms_at_equal_s(_cols(d), off) < 0.05, step
-        assert _rms_at_equal_s(_cols(d), _cols(runs[0.01][0])) < 0.05, step
+        vs_offline, vs_001 = _rms_at_equal_s(_cols(d), off), _rms_at_equal_s(_cols(d), _cols(runs[0.01][0]))
+        print(f"SUMO step {step} s: lateral offset RMS vs offline {vs_offline * 1e3:.2f} mm, "
+              f"vs 0.01 s steps {vs_001 * 1e3:.3f} mm")
+        assert vs_offline < 0.05, step
+        assert vs_001 < 0.05, step
     # the log is nlk-log/1 at 100 Hz with the offline simulator's columns
     from nlk.plugin.simulate import LOG_COLUMNS
     assert list(df.columns) == list(LOG_COLUMNS)
