@@ -436,21 +436,49 @@ class Fleet:
         """Advance all vehicles by ``dt_s`` at the given speeds (m/s, shape (N,))."""
         self.advance(speed_mps, 1)
 
-    def advance(self, speed_mps, steps: int) -> None:
+    def advance(self, speed_mps, steps: int, health: bool = False):
         """Advance all vehicles by ``steps`` steps of ``dt_s`` at speeds held (m/s, shape (N,)):
-        the same as ``steps`` calls of :meth:`step`, in one call of the compiled kernel."""
+        the same as ``steps`` calls of :meth:`step`, in one call of the compiled kernel.
+
+        With ``health``, returns which vehicles are healthy (bool, shape (N,)): their state was
+        finite and sane (:meth:`healthy`) before the steps and is after (the compiled kernel
+        checks both inside its call, so no extra passes). The compiled kernel does not step a
+        vehicle whose state is not finite (the numpy code raises on one). Otherwise returns
+        None.
+        """
         v = speed_mps
         if not (isinstance(v, np.ndarray) and v.shape == (self.n,) and v.dtype == float):
             v = np.broadcast_to(np.asarray(v, float), (self.n,))
         steps = int(steps)
         if steps <= 0 or self.n == 0:
             self.step_count += max(steps, 0)
-            return
+            return self.healthy() if health else None
         if self.kernel == "compiled" and self._tracked and self.angles is not None:
             self._advance_compiled(np.ascontiguousarray(v), steps)
-        else:
-            for _ in range(steps):
-                self._step_numpy(v)
+            return self._ok.copy() if health else None
+        ok = self.healthy() if health else None
+        for _ in range(steps):
+            self._step_numpy(v)
+        return ok & self.healthy() if health else None
+
+    def move_front_to(self, line, s_m, front_to_cg_m, max_shift_m: float = np.inf):
+        """Move each vehicle along its own line so that its front bumper projects to arc length
+        ``s_m`` of line ``line`` (ints and m, shape (N,)), keeping its lateral offset and heading
+        error (a translation along the line and a turn by its curvature; for the mm-to-cm
+        corrections that keep the model where an outside simulator has the vehicle).
+
+        ``front_to_cg_m`` (m, shape (N,)) is the distance from the front bumper to the centre
+        of gravity. A vehicle whose shift is not finite or larger than ``max_shift_m`` (m) is
+        not moved. Returns ``(shift_m, d_front_m)``: the arc length each vehicle moved (m;
+        positive forward) and its front's offset from ``line`` (m, left positive), shape (N,).
+        """
+        from . import kernel
+
+        self._own(self, "s_m")
+        veh = self.vehicle
+        self._own(veh, "x_m", "y_m", "yaw_rad")
+        return kernel.reanchor(self.lines, line, s_m, front_to_cg_m, self.line, self.s_m, veh.x_m, veh.y_m,
+                               veh.yaw_rad, max_shift_m)
 
     def _own(self, obj, *names) -> None:
         """Make the named state arrays of ``obj`` contiguous float arrays of their own (the
@@ -503,6 +531,13 @@ class Fleet:
         self._ang_view = Angles(*(self._ang[:, c] for c in range(self._ang.shape[1])))
         self.angles = self._ang_view
 
+    def _ok_out(self) -> np.ndarray:
+        """The kernel's health output, one bool per vehicle (reused between calls)."""
+        ok = getattr(self, "_ok", None)
+        if ok is None or ok.shape != (self.n,):
+            ok = self._ok = np.ones(self.n, bool)
+        return ok
+
     def _perceive_compiled(self, idx: np.ndarray) -> None:
         """:meth:`_perceive` of vehicles ``idx`` at their current speeds, by the kernel (its
         perception step alone; the noise streams are not read)."""
@@ -538,7 +573,7 @@ class Fleet:
             veh._Ad, veh._Bd, veh._v_cached, p["mass_kg"], p["yaw_inertia_kgm2"],
             p["cornering_stiffness_front_npr"], p["cornering_stiffness_rear_npr"],
             p["kinematic_speed_mps"], p["cg_to_front_m"], p["cg_to_rear_m"],
-            veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps)
+            veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps, self._ok_out())
 
     def _step_numpy(self, v: np.ndarray) -> None:
         """One step with the reference numpy code."""

@@ -323,6 +323,50 @@ def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
     Bd[i, 1] = dt * (S * M10 * B0 + (Cr + S * N11) * B1)
 
 
+@njit(cache=True)
+def _touch(G, E, off, cnt, length, inv_ds, cap, line, v, s_m, nsub, dt, near_distance, far_preview, ang,
+           p_off, p_cnt, path_lead, ff_time, path_grid, path_kappa, path_lower, path_upper):
+    """Read (and sum) the road table rows the next ``nsub`` steps of every vehicle will read.
+
+    Nothing is computed from them: this pass only brings those rows into the cache before
+    the closed loop needs them. The loads here are independent of each other, so the core
+    overlaps their cache misses; in the loop each sits on a chain of dependent ones (a
+    projection, then frames at its result, then the edge samples). Inside SUMO, whose own
+    step evicts the tables between two calls, this cut the kernel's time from 3.6 to 3.3 µs
+    per vehicle and SUMO step (``nlk bench sumo``, 0.1 s steps, 200 vehicles). Returns the
+    sum (so the reads are not optimised away)."""
+    acc = 0.0
+    for i in range(s_m.shape[0]):
+        ln = line[i]
+        base = off[ln]
+        last = cnt[ln] - 1
+        vi = v[i]
+        s0 = s_m[i]
+        adv = vi * nsub * dt + 2.0
+        dmin = TANGENT_MIN_DISTANCE_M
+        dmax = max(TANGENT_MAX_PREVIEW_S * vi, dmin + 10.0)
+        dvp = max(far_preview[i] * vi, dmin)
+        for o in (0.0, near_distance[i], dvp, dmin, dmax, ang[i, 11] - s0 - 2.0):
+            r0 = min(max(int((s0 + o - 1.0) * inv_ds), 0), last)
+            r1 = min(max(int((s0 + o + adv) * inv_ds) + 1, 0), last)
+            for r in range(r0, r1 + 1):
+                acc += G[base + r, 0] + G[base + r, 11]
+        side = ang[i, 10]
+        block = (2 if side > 0.0 else 1 if side == 0.0 else 0) * cap     # (NaN: a block in range)
+        r0 = min(max(int((s0 + dmin - 1.0) * inv_ds), 0), last)
+        r1 = min(max(int((s0 + dmax + adv) * inv_ds) + 1, 0), last)
+        for r in range(r0, r1 + 1, 4):
+            acc += E[base + block + r, 0]
+        po, pc = p_off[i], p_cnt[i]
+        lead = path_lead[i] * vi
+        for o in (lead, lead + near_distance[i], ff_time[i] * vi):
+            j0 = po + min(max(int((s0 + o - 1.0) * inv_ds), 0), pc - 1)
+            j1 = po + min(max(int((s0 + o + adv) * inv_ds) + 1, 0), pc - 1)
+            for j in range(j0, j1 + 1, 8):
+                acc += path_grid[j] + path_kappa[j] + path_lower[j] + path_upper[j]
+    return acc
+
+
 def _advance(nsub, step_count, dt, v, rows, perceive_now,
             G, E, off, cnt, length, inv_ds, ds, cap, U,
             line, near_distance, far_preview, far_anticipation, path_lead, ff_time, ff_gain, steer_gain,
@@ -333,9 +377,13 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
             error_clamp, kin_dt, kif_dt, kpn, kpf, integral_limit, max_delta, max_rate, lag_alpha, integral,
             delta_f, noise, wander,
             Ad, Bd, v_cached, mass, inertia, cf, cr, kin_speed, lf_m, lr_m,
-            x_m, y_m, yaw_rad, beta_rad, yaw_rate):
+            x_m, y_m, yaw_rad, beta_rad, yaw_rate, ok):
     """``nsub`` closed-loop steps of every vehicle (Fleet.step ``nsub`` times at speeds ``v``);
-    every state array is updated in place. With ``perceive_now``: only the perception step of
+    every state array is updated in place. ``ok[i]`` (bool, shape (N,)) tells whether vehicle
+    i's state was healthy (finite and sane, :func:`healthy`) before and is after the steps. A
+    vehicle whose state is not finite is not stepped (its state is left as it was: a road
+    lookup at a NaN position would read out of range); one finite but insane is stepped, as
+    by the numpy code. With ``perceive_now``: only the perception step of
     vehicles ``rows``, out of its schedule (Fleet.change_line: vehicles on new lines). The
     vehicles are independent: :func:`advance` runs them one after the other,
     :func:`advance_parallel` shares them among numba's threads, with the same numbers."""
@@ -345,8 +393,17 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
     gs_all = np.empty((n, 3), np.int64)        # work space, one row per vehicle (no allocation
     scratch_all = np.empty((n, 4, 3))          # per vehicle inside the loop)
     m = rows.shape[0] if perceive_now else n
+    touched = 0.0
+    if not perceive_now:
+        healthy(x_m, y_m, yaw_rad, beta_rad, yaw_rate, delta_f, d_m, ok, False)
+    if not perceive_now and nsub > 0:
+        touched = _touch(G, E, off, cnt, length, inv_ds, cap, line, v, s_m, nsub, dt, near_distance, far_preview,
+                         ang, p_off, p_cnt, path_lead, ff_time, path_grid, path_kappa, path_lower, path_upper)
     for r in prange(m):
         i = rows[r] if perceive_now else np.int64(r)
+        if not perceive_now and not ok[i] and not _finite_one(i, x_m, y_m, yaw_rad, beta_rad, yaw_rate, delta_f,
+                                                              s_m):
+            continue        # a NaN position would index the road tables out of range: not stepped
         gs = gs_all[i]
         scratch = scratch_all[i]
         vi = v[i]
@@ -442,6 +499,23 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
             beta_rad[i] = b1
             yaw_rate[i] = r1
             s_m[i] = s_m[i] + vi * dt
+    if not perceive_now:
+        healthy(x_m, y_m, yaw_rad, beta_rad, yaw_rate, delta_f, d_m, ok, True)
+    return touched
+
+
+@njit(cache=True, inline="always")
+def _finite_one(i, x, y, yaw, beta, r, delta, other):
+    """Whether vehicle i's pose, motion, steering and ``other[i]`` (d or s) are all finite."""
+    return (math.isfinite(x[i]) and math.isfinite(y[i]) and math.isfinite(yaw[i]) and math.isfinite(beta[i])
+            and math.isfinite(r[i]) and math.isfinite(delta[i]) and math.isfinite(other[i]))
+
+
+@njit(cache=True, inline="always")
+def _healthy_one(i, x, y, yaw, beta, r, delta, d):
+    """Whether vehicle i's state is finite and sane (Fleet.healthy)."""
+    return (_finite_one(i, x, y, yaw, beta, r, delta, d) and abs(beta[i]) < SANE_BETA_RAD
+            and abs(r[i]) < SANE_YAW_RATE_RADPS)
 
 
 def _twin(fn, name):
@@ -459,12 +533,11 @@ advance_parallel = njit(cache=True, parallel=True)(_twin(_advance, "advance_para
 
 
 @njit(cache=True)
-def healthy(x, y, yaw, beta, r, delta, d, out):
-    """Fleet.healthy in one pass: ``out[i]`` whether vehicle i's state is finite and sane."""
+def healthy(x, y, yaw, beta, r, delta, d, out, still=False):
+    """Fleet.healthy in one pass: ``out[i]`` whether vehicle i's state is finite and sane (with
+    ``still``: and ``out[i]`` was True)."""
     for i in range(x.shape[0]):
-        out[i] = (math.isfinite(x[i]) and math.isfinite(y[i]) and math.isfinite(yaw[i])
-                  and math.isfinite(beta[i]) and math.isfinite(r[i]) and math.isfinite(delta[i])
-                  and math.isfinite(d[i]) and abs(beta[i]) < SANE_BETA_RAD and abs(r[i]) < SANE_YAW_RATE_RADPS)
+        out[i] = (out[i] or not still) and _healthy_one(i, x, y, yaw, beta, r, delta, d)
 
 
 @njit(cache=True)
@@ -477,6 +550,49 @@ def _frame_many(G, off, n2, length, inv_ds, line, s, out):
 def _track_many(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s_hint, out):
     for i in range(x.shape[0]):
         out[0, i], out[1, i] = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, line[i], x[i], y[i], s_hint[i])
+
+
+@njit(cache=True)
+def _reanchor(G, off, cnt, n2, length, inv_ds, ds, sline, s_sumo, front_to_cg, line, s_m, x, y, yaw, max_shift,
+              shift, d_front):
+    for i in range(x.shape[0]):
+        # the front bumper: frames.model_to_sumo's position (tested against it)
+        fx = x[i] + front_to_cg[i] * math.cos(yaw[i])
+        fy = y[i] + front_to_cg[i] * math.sin(yaw[i])
+        if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(s_sumo[i]) and math.isfinite(s_m[i])):
+            shift[i] = d_front[i] = np.nan      # (a lookup at NaN would read out of range)
+            continue
+        s_f, d = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, sline[i], fx, fy, s_sumo[i])
+        sh = s_sumo[i] - s_f
+        shift[i], d_front[i] = sh, d
+        if not (math.isfinite(sh) and abs(sh) <= max_shift):
+            continue
+        _, _, h, k, _ = _frame(G, off, n2, length, inv_ds, line[i], s_m[i])
+        x[i] = x[i] + sh * math.cos(h)
+        y[i] = y[i] + sh * math.sin(h)
+        yaw[i] = yaw[i] + k * sh
+        s_m[i] = s_m[i] + sh
+
+
+def reanchor(lines, sline, s_sumo, front_to_cg, line, s_m, x, y, yaw, max_shift_m):
+    """Move each vehicle along its line so its front bumper is at arc length ``s_sumo`` of line
+    ``sline`` (where SUMO has it), keeping its offset and heading error; in place.
+
+    The front bumper (``front_to_cg`` m ahead of the centre of gravity at (``x``, ``y``),
+    heading ``yaw``) is projected on ``sline`` near ``s_sumo``; the shift is ``s_sumo`` less
+    that arc length. The vehicle is translated by the shift along its own line ``line`` at its
+    arc length ``s_m`` and turned by the line's curvature times the shift, and ``s_m`` grows by
+    the shift. A vehicle whose shift is not finite or over ``max_shift_m`` is left as it is.
+    ``s_m``, ``x``, ``y``, ``yaw`` must be contiguous float arrays of their own (written in
+    place). Returns ``(shift, d_front)``: the shift (m) and the front's offset from ``sline``
+    (m, left positive), shape (N,) each.
+    """
+    n = np.shape(x)[0]
+    shift, d_front = np.empty(n), np.empty(n)
+    _reanchor(lines.grid_table, lines.offset, lines.count, lines._n2, lines.length, lines._inv_ds,
+              lines.spacing_m, _as(sline, n, np.int64), _as(s_sumo, n, float), _as(front_to_cg, n, float),
+              _as(line, n, np.int64), s_m, x, y, yaw, float(max_shift_m), shift, d_front)
+    return shift, d_front
 
 
 def _as(a, n, dtype):

@@ -261,3 +261,79 @@ def test_compiled_health_check_matches_the_numpy_one():
     expected = np.array([True] + [False] * len(faults) + [True])
     np.testing.assert_array_equal(masks["numpy"], expected)
     np.testing.assert_array_equal(masks["compiled"], expected)
+
+
+def test_advance_reports_health_before_and_after_as_healthy_does():
+    """Fleet.advance(..., health=True): the compiled kernel's in-loop checks give what
+    Fleet.healthy gives before and after the steps, for both kernels; a vehicle that is
+    insane before or turns insane during the steps is stepped as by the numpy code, and one
+    whose state is not finite is reported and left as it was (not stepped)."""
+    lines = RoadLines()
+    a = lines.add(arc_polyline(620.0, 1500.0, step_m=1.0), 4.0)
+    got = {}
+    for kern in ("numpy", "compiled"):
+        f = Fleet(lines, ["balanced"] * 6, [a] * 6, seed=3, kernel=kern)
+        f.place(np.linspace(10.0, 500.0, 6), 0.0, 0.0, 30.0)
+        assert f.advance(30.0, 5) is None
+        np.testing.assert_array_equal(f.advance(30.0, 20, health=True), np.ones(6, bool))
+        f.vehicle.yaw_rate_radps[3] = 5.5           # spinning: insane before the steps
+        f.vehicle.yaw_rate_radps[4] = 1.2           # sane before, insane after (a spin builds up)
+        before = f.healthy()
+        assert before.tolist() == [True, True, True, False, True, True]
+        ok = f.advance(30.0, 40, health=True)
+        np.testing.assert_array_equal(ok, before & f.healthy())
+        got[kern] = (ok, f.vehicle.x_m.copy(), f.driver.delta_f.copy())
+        assert f.advance(30.0, 0, health=True).shape == (6,)
+    np.testing.assert_array_equal(got["numpy"][0], got["compiled"][0])
+    assert_allclose(got["compiled"][1], got["numpy"][1], rtol=0, atol=1e-9)
+    assert_allclose(got["compiled"][2], got["numpy"][2], rtol=0, atol=1e-12)
+    # not finite: reported, not stepped (a NaN position would index the tables out of range)
+    f = Fleet(lines, ["balanced"] * 3, [a] * 3, seed=3)
+    f.place(np.array([10.0, 200.0, 400.0]), 0.0, 0.0, 30.0)
+    f.advance(30.0, 5)
+    f.vehicle.y_m[1] = np.nan
+    x1 = float(f.vehicle.x_m[1])
+    ok = f.advance(30.0, 30, health=True)
+    assert ok.tolist() == [True, False, True]
+    assert f.vehicle.x_m[1] == x1 and np.isnan(f.vehicle.y_m[1])
+
+
+def test_move_front_to_matches_the_numpy_composition():
+    """Fleet.move_front_to against its definition in numpy: project the front bumper
+    (frames.model_to_sumo) on the target line, shift along the own line by the difference,
+    turn by the line's curvature; a shift beyond the limit moves nothing."""
+    from nlk.plugin.sumo.frames import model_to_sumo
+
+    lines, a, b = _two_lane_road()
+    n = 8
+    f = Fleet(lines, ["balanced", "aggressive"] * 4, [a, b] * 4, seed=2)
+    f.place(np.linspace(60.0, 520.0, n), np.linspace(-0.4, 0.4, n), 0.0, 25.0)     # (S-curves: <= 600 m)
+    f.advance(25.0, 50)
+    assert (np.abs(f.d_m) < 1.0).all()
+    f2cg = np.linspace(2.0, 3.5, n)
+    target = np.array([a, a, b, b] * (n // 4))          # own line, or the parallel one
+    veh = f.vehicle
+    x0, y0, yaw0, s0 = veh.x_m.copy(), veh.y_m.copy(), veh.yaw_rad.copy(), f.s_m.copy()
+    fx, fy, _ = model_to_sumo(x0, y0, yaw0, f2cg)
+    s_front, d_front = lines.project(target, fx, fy)        # (a search along the whole line)
+    want_shift = np.linspace(-0.3, 0.4, n)
+    want_shift[5] = 7.0                                       # over the limit: left alone
+    s_goal = s_front + want_shift
+    shift, d = f.move_front_to(target, s_goal, f2cg, max_shift_m=5.0)
+    # the projection is the tracking one, from the goal as hint (as the adapter's few-mm hints)
+    s_proj, d_proj = lines.project(target, fx, fy, s_goal, hint_is_close=True)
+    assert_allclose(shift, s_goal - s_proj, rtol=0, atol=1e-9)
+    assert_allclose(d, d_proj, rtol=0, atol=1e-9)
+    assert_allclose(shift, want_shift, rtol=0, atol=1e-3)
+    assert_allclose(d, d_front, rtol=0, atol=1e-3)
+    _, _, h, k, _ = lines.frame(f.line, s0)
+    moved = np.abs(want_shift) <= 5.0
+    sh = np.where(moved, shift, 0.0)
+    assert_allclose(veh.x_m, x0 + sh * np.cos(h), rtol=0, atol=1e-9)
+    assert_allclose(veh.y_m, y0 + sh * np.sin(h), rtol=0, atol=1e-9)
+    assert_allclose(veh.yaw_rad, yaw0 + k * sh, rtol=0, atol=1e-12)
+    assert_allclose(f.s_m, s0 + sh, rtol=0, atol=1e-12)
+    # the offset and the heading error on the own line are kept (mm-sized shifts)
+    s_after, d_after = lines.project(f.line, veh.x_m, veh.y_m, f.s_m, hint_is_close=True)
+    _, d_before = lines.project(f.line, x0, y0, s0, hint_is_close=True)
+    assert_allclose(d_after[moved], d_before[moved], rtol=0, atol=2e-4)

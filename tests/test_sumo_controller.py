@@ -9,8 +9,7 @@ import pytest
 libsumo = pytest.importorskip("libsumo")
 
 from sumo_nets import ramp_network
-from nlk.networks import lane_centerline, test_highway_files
-from nlk.plugin.road import ReferenceLine
+from nlk.networks import test_highway_files
 from nlk.plugin.jobs import highway_road
 from nlk.plugin.simulate import simulate
 from nlk.plugin.sumo import LogRecorder, NLKController
@@ -216,3 +215,48 @@ def test_no_room_to_change_hands_back_once(tmp_path, caplog):
     assert collisions == 0
     # the other egos are not disturbed
     assert not any(e.kind == "handback" for e in c.events if e.vehicle != "ego_rush")
+
+
+def test_hot_calls_are_libsumo_s_own_and_answer_alike():
+    """Under libsumo the per-ego calls are the compiled functions behind libsumo's Python
+    wrappers, and they answer as the wrappers do; any other API object (here a wrapper around
+    libsumo, as a user's logging shim would be) keeps its own functions."""
+    from nlk.plugin.sumo.controller import HOT_CALLS, hot_calls
+
+    cfg = str(test_highway_files()["config"])
+    libsumo.start(["sumo", "-c", cfg, "--no-step-log"])
+    try:
+        libsumo.vehicle.add("a", "highway", typeID="ego75", depart="0", departLane="0", departPos="50",
+                            departSpeed="max")
+        for _ in range(30):
+            libsumo.simulationStep()
+        hot = hot_calls(libsumo)
+        for domain, name in HOT_CALLS:
+            assert getattr(hot, name) is getattr(libsumo._libsumo, f"{domain}_{name}"), name
+        assert hot.getLaneID("a") == libsumo.vehicle.getLaneID("a")
+        assert hot.getLanePosition("a") == libsumo.vehicle.getLanePosition("a")
+        assert hot.getSpeed("a") == libsumo.vehicle.getSpeed("a")
+        assert hot.getLaneChangeState("a", 1) == libsumo.vehicle.getLaneChangeState("a", 1)
+        lane = libsumo.vehicle.getLaneID("a")
+        assert hot.getLastStepVehicleIDs(lane) == libsumo.lane.getLastStepVehicleIDs(lane) == ("a",)
+        hot.setLateralLanePosition("a", 0.4)
+        libsumo.simulationStep()
+        lat_hot = libsumo.vehicle.getLateralLanePosition("a")
+        libsumo.vehicle.setLateralLanePosition("a", 0.0)
+        libsumo.simulationStep()
+        libsumo.vehicle.setLateralLanePosition("a", 0.4)
+        libsumo.simulationStep()
+        assert lat_hot == libsumo.vehicle.getLateralLanePosition("a") and abs(lat_hot - 0.4) < 0.02
+        with pytest.raises(libsumo.TraCIException):
+            hot.getSpeed("no such vehicle")
+
+        class Shim:
+            __name__ = "libsumo"
+            _libsumo = libsumo._libsumo
+            vehicle, lane = libsumo.vehicle, libsumo.lane
+
+        shim = hot_calls(Shim())
+        assert shim.getSpeed is libsumo.vehicle.getSpeed
+        assert shim.getLastStepVehicleIDs is libsumo.lane.getLastStepVehicleIDs
+    finally:
+        libsumo.close()

@@ -127,6 +127,7 @@ def _cut_beside(with_car: bool):
     without a car held beside it on the left lane; returns the ego's largest offset to the
     left (m, front bumper, as written to SUMO) and the number of collisions."""
     _start()
+    lid = None
     try:
         _add("ego", 0, 100.0, 30.0)
         if with_car:
@@ -136,7 +137,7 @@ def _cut_beside(with_car: bool):
         if with_car:
             _hold("car", 30.0)
         c = NLKController(libsumo, egos={"ego": "aggressive"}, use_params=False, seed=1)
-        libsumo.addStepListener(c)
+        lid = libsumo.addStepListener(c)
         most, hits = 0.0, 0
         while libsumo.simulation.getTime() < 110.0:
             libsumo.simulationStep()
@@ -146,6 +147,8 @@ def _cut_beside(with_car: bool):
         assert c.egos == ["ego"], c.events
         return most, hits
     finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)     # libsumo keeps listeners across start/close
         libsumo.close()
 
 

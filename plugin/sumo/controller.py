@@ -34,8 +34,11 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import time
+import types
 import zlib
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +68,9 @@ _START_GAP_FACTOR = 1.15
 _GO_GAP_FACTOR = 0.9
 #: Fractional part of the golden ratio: spreads the egos' glance phases evenly.
 _GOLDEN = 0.6180339887498949
+#: An ego whose SUMO position is further than this from its model's along the lane is handed
+#: back (SUMO moved it: a jump the driver cannot have made) (m).
+MAX_SHIFT_M = 5.0
 #: An ego whose front is further than max(lane width, this) from its lane centre has left it (m).
 LEFT_LANE_MIN_M = 3.0
 # per-ego arrays of the controller, parallel to the fleet
@@ -78,6 +84,29 @@ class Event:
     vehicle: str
     kind: str      # attach, handback, retake, arrived, late, lane_change
     reason: str = ""   # handback: why; lane_change: "left in 6.0 s", "right in 4.2 s", "by SUMO"
+
+
+#: The calls made for every ego and step (or glance), bound by :func:`hot_calls`.
+HOT_CALLS = (("vehicle", "getLaneID"), ("vehicle", "getLanePosition"), ("vehicle", "getSpeed"),
+             ("vehicle", "setLateralLanePosition"), ("vehicle", "getLaneChangeState"),
+             ("lane", "getLastStepVehicleIDs"))
+
+
+def hot_calls(api) -> types.SimpleNamespace:
+    """The per-ego calls of :data:`HOT_CALLS`, as ``getLaneID``, ``setLateralLanePosition``, ...
+
+    Under libsumo each ``libsumo.vehicle.getLaneID`` is a Python function that only passes its
+    arguments on to the compiled ``libsumo._libsumo.vehicle_getLaneID``; the compiled one is
+    bound here directly, which saves a Python call (about 0.06 µs, a quarter of the call) on
+    each of the 4-5 calls per ego and step. Any other API (TraCI, a wrapper around libsumo, a
+    test's stand-in) keeps its own functions. ``tests/test_sumo_controller.py`` checks both give the same answers.
+    """
+    lib = getattr(api, "_libsumo", None) if api is sys.modules.get("libsumo") else None
+    out = {}
+    for domain, name in HOT_CALLS:
+        direct = getattr(lib, f"{domain}_{name}", None)
+        out[name] = direct if callable(direct) else getattr(getattr(api, domain), name)
+    return types.SimpleNamespace(**out)
 
 
 def _api_module(api):
@@ -151,6 +180,7 @@ class NLKController(_Base):
         kernel.threads()                # a bad NLK_THREADS is refused before SUMO runs
         # libsumo: egos are read with getters; TraCI (and look-alikes): with subscriptions
         self._getters = getattr(self.api, "__name__", "") == "libsumo"
+        self._hot = hot_calls(self.api)
         self.seed = int(seed)
         self.dt_s = float(dt_s)
         self._profile_cache: dict = {}
@@ -218,6 +248,7 @@ class NLKController(_Base):
         self._jhi = np.zeros(0)
         self._written = np.zeros(0)      # lateral offset last written to SUMO (m)
         self._requests: dict = {}
+        self._phases = np.zeros(0)     # glance phases by row (see _glance_due)
         self._moved: list = []
         self.last = {}
 
@@ -359,16 +390,16 @@ class NLKController(_Base):
         self._occupied = {}
         missing = []
         if self._getters:
-            V = self.api.vehicle
+            hot = self._hot
             try:
-                lanes = [V.getLaneID(v) for v in ids]
-                pos_l = [V.getLanePosition(v) for v in ids]
-                spd_l = [V.getSpeed(v) for v in ids]
+                lanes = list(map(hot.getLaneID, ids))
+                pos_l = list(map(hot.getLanePosition, ids))
+                spd_l = list(map(hot.getSpeed, ids))
             except Exception:
                 lanes, pos_l, spd_l = [], [], []
                 for i, v in enumerate(ids):
                     try:
-                        ln, p, sp = V.getLaneID(v), V.getLanePosition(v), V.getSpeed(v)
+                        ln, p, sp = hot.getLaneID(v), hot.getLanePosition(v), hot.getSpeed(v)
                     except Exception:
                         ln, p, sp = "", 0.0, 0.0
                         missing.append(i)
@@ -422,7 +453,7 @@ class NLKController(_Base):
         self._jhi[i] = ch.starts[j + 1] if j + 1 < len(ch.starts) else np.inf
 
     def _advance(self, t: float) -> None:
-        fleet, lines = self.fleet, self.lines
+        fleet = self.fleet
         lanes, pos, v, missing = self._read(self.ids)
         if missing:
             kept = self._drop(missing, ["removed from the simulation (by another client?)"] * len(missing), t,
@@ -439,30 +470,31 @@ class NLKController(_Base):
                 return
             lanes, pos, v = kept
             fleet = self.fleet
-        # 0) a model state that is not finite or not sane (a fault) is never stepped or placed
-        sick = ~fleet.healthy()
-        if sick.any():
-            lanes, pos, v = self._hand_back_sick(sick, lanes, pos, v, t)
-            if not self._n:
-                return
-            fleet = self.fleet
+        # 0) a model state that is not finite or not sane (a fault) is never placed: the
+        # kernel checks it before and after its steps
         # 1) 100 Hz sub-steps from the model's time to SUMO's time
         self.speed_mps = v.copy()
-        nsub = int(round((t - self._t_model) / self.dt_s)) if self._t_model is not None else 0
+        nsub = max(int(round((t - self._t_model) / self.dt_s)) if self._t_model is not None else 0, 0)
         rec = self.recorder
         t0 = self._t_model
         w0 = time.perf_counter()
         if rec is None:
-            fleet.advance(v, max(nsub, 0))
+            ok = fleet.advance(v, nsub, health=True)
         else:
-            for k in range(max(nsub, 0)):
+            sick = ~fleet.healthy()
+            if sick.any():
+                lanes, pos, v = self._hand_back_sick(sick, lanes, pos, v, t)
+                if not self._n:
+                    return
+                fleet = self.fleet
+            for k in range(nsub):
                 fleet.step(v)
                 rec.collect(self, t0 + (k + 1) * self.dt_s)
+            ok = fleet.healthy()
         self.counters["wall_core_s"] += time.perf_counter() - w0
-        self.counters["substeps"] += max(nsub, 0)
-        sick = ~fleet.healthy()
-        if sick.any():
-            lanes, pos, v = self._hand_back_sick(sick, lanes, pos, v, t)
+        self.counters["substeps"] += nsub
+        if not ok.all():
+            lanes, pos, v = self._hand_back_sick(~ok, lanes, pos, v, t)
             if not self._n:
                 return
             fleet = self.fleet
@@ -501,28 +533,18 @@ class NLKController(_Base):
                 fleet = self.fleet
         sline = self._sline
         s_sumo = self._sstart + pos * self._sfac
-        # 3) re-anchor the model's longitudinal position to SUMO's
-        veh = fleet.vehicle
-        fx, fy, _ = model_to_sumo(veh.x_m, veh.y_m, veh.yaw_rad, self._f2cg)
-        s_fm, d_front = kernel.track(lines, sline, fx, fy, s_sumo)
-        shift = s_sumo - s_fm
-        jump = ~np.isfinite(shift) | (np.abs(shift) > 5.0)
-        if jump.any():
-            bad = np.flatnonzero(jump).tolist()
+        # 3) re-anchor the model's longitudinal position to SUMO's: move the model along its
+        # line by the shift (mm to cm), keeping d and the heading error
+        shift, d_front = fleet.move_front_to(sline, s_sumo, self._f2cg, MAX_SHIFT_M)
+        if not (np.abs(shift) <= MAX_SHIFT_M).all():    # (NaN too) these were left as they were
+            bad = np.flatnonzero(~(np.abs(shift) <= MAX_SHIFT_M)).tolist()
             kept = self._drop(bad, [f"SUMO position {shift[i]:+.1f} m from the model's" for i in bad], t,
                               lanes, pos, v, shift, s_sumo, d_front)
             if kept is None:
                 return
             lanes, pos, v, shift, s_sumo, d_front = kept
-            fleet, veh = self.fleet, self.fleet.vehicle
-        # move the model along its line by the shift (mm to cm): a translation along the
-        # line's heading and a turn by the line's curvature keep d and the heading error
-        _, _, h, k, _ = kernel.frame(lines, fleet.line, fleet.s_m)
-        veh.x_m = veh.x_m + shift * np.cos(h)
-        veh.y_m = veh.y_m + shift * np.sin(h)
-        veh.yaw_rad = veh.yaw_rad + k * shift
-        s_new = fleet.s_m + shift
-        fleet.s_m = s_new
+            fleet = self.fleet
+        s_new = fleet.s_m
         self.last = {"shift": shift, "v": v}
         # 4) chain bookkeeping for the model line (continuations near the end of a line)
         s_sumo = s_sumo - self._update_model_chains(s_new)
@@ -623,7 +645,10 @@ class NLKController(_Base):
         r = self._intent_rate
         if r >= 1.0:
             return np.ones(self._n, bool)
-        x = step * r + (np.arange(self._n) * _GOLDEN) % 1.0
+        phase = self._phases
+        if phase.shape != (self._n,):
+            phase = self._phases = (np.arange(self._n) * _GOLDEN) % 1.0
+        x = step * r + phase
         return np.floor(x) > np.floor(x - r)
 
     def _keep_out_of_occupied_lanes(self, glance, lanes, pos) -> None:
@@ -669,7 +694,7 @@ class NLKController(_Base):
         if here is None:
             known = self._pos_of
             here = self._occupied[lane_id] = [(nid, known[nid] if nid in known else self._lane_pos(nid))
-                                              for nid in self.api.lane.getLastStepVehicleIDs(lane_id)]
+                                              for nid in self._hot.getLastStepVehicleIDs(lane_id)]
         return here
 
     def _lane_pos(self, vid: str) -> float:
@@ -698,7 +723,7 @@ class NLKController(_Base):
             pos_of = {v: i for i, v in enumerate(self.ids)}
             cand = sorted(set(cand) | {pos_of[v] for v in self._requests
                                        if v in pos_of and not self._changing[pos_of[v]]})
-        get_state = V.getLaneChangeState
+        get_state = self._hot.getLaneChangeState
         sides, ids, requests, since = self._sides, self.ids, self._requests, self._intent_since
         due_l = due.tolist()
         for i in cand:
@@ -988,7 +1013,8 @@ class NLKController(_Base):
         ``d_front`` its offset there, if known.
         """
         fleet, lines, V = self.fleet, self.lines, self.api.vehicle
-        idx = np.arange(self._n) if idx is None else np.asarray(idx, int)
+        every = idx is None         # all egos, in order
+        idx = np.arange(self._n) if every else np.asarray(idx, int)
         veh = fleet.vehicle
         chg = np.flatnonzero(self._changing[idx])
         if d_front is None or chg.size:
@@ -1048,7 +1074,8 @@ class NLKController(_Base):
             return
         # on junction lanes with foes the body is kept inside the lane (SUMO's conflict model)
         slane = self._slane
-        on_junction = [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"]
+        on_junction = ([k for k, ln in enumerate(slane) if ln[:1] == ":"] if every else
+                       [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"])
         if on_junction:
             net, vps = self.net, self.fleet.vehicle_params
             for k in on_junction:
@@ -1062,10 +1089,13 @@ class NLKController(_Base):
             # (SUMO keeps the offset between steps with its lane changing off)
             w = np.abs(d_f - self._written[idx]) >= self.lateral_tolerance_m
             w |= ~np.isfinite(self._written[idx])
+            every = every and bool(w.all())
             idx, d_f = idx[w], d_f[w]
             self._written[idx] = d_f
-        for i, d in zip(idx.tolist(), d_f.tolist()):
-            V.setLateralLanePosition(ids[i], d)
+        if every:
+            deque(map(self._hot.setLateralLanePosition, ids, d_f.tolist()), 0)
+        else:
+            deque(map(self._hot.setLateralLanePosition, [ids[i] for i in idx.tolist()], d_f.tolist()), 0)
         if self._moved:
             self.last["moved"] = list(self._moved)
             self._moved.clear()
