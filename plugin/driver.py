@@ -405,8 +405,14 @@ class DriverArray:
         calls of :meth:`_white`.
         """
         pos = self._chunk_pos.copy()
+        need = (pos > _NOISE_CHUNK - steps).nonzero()[0]
+        if not need.size:       # the usual case: every stream has the samples in its chunk
+            self._chunk_pos += steps
+            none = getattr(self, "_no_short", None)
+            if none is None or none.shape != (self.n,):
+                none = self._no_short = np.full(self.n, -1, dtype=np.int64)     # (only read)
+            return pos, none, np.zeros((0, steps, 2))
         short = np.full(self.n, -1, dtype=np.int64)
-        need = np.flatnonzero(pos + steps > _NOISE_CHUNK)
         extra = np.zeros((len(need), steps, 2))
         for r, i in enumerate(need):
             got = max(_NOISE_CHUNK - int(pos[i]), 0)

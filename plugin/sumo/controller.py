@@ -567,7 +567,7 @@ class NLKController(_Base):
     def _update_model_chains(self, s_cg) -> np.ndarray:
         """Continue lines near their end; returns the shift of each SUMO line's origin (m)."""
         soff = np.zeros(self._n)
-        moved = np.flatnonzero((s_cg >= self._jhi) | (s_cg < self._jlo))
+        moved = ((s_cg >= self._jhi) | (s_cg < self._jlo)).nonzero()[0]
         if not moved.size:
             return soff
         switch_idx, switch_line = [], []
@@ -659,7 +659,7 @@ class NLKController(_Base):
         glance; a vehicle is near when it is on the adjacent lane from ``1.5 s * v + 10 m``
         behind to ``3 s * v + 10 m`` ahead of the ego's front (positions on the same edge)."""
         fleet = self.fleet
-        idx = np.flatnonzero(glance & ~self._changing)
+        idx = (glance & ~self._changing).nonzero()[0]
         if not idx.size:
             return
         v = self.speed_mps[idx]
@@ -669,7 +669,7 @@ class NLKController(_Base):
         over = np.abs(dstar) > inside
         cap[idx[~over]] = (-np.inf, np.inf)         # the path stays in the lane: no cap
         net = self.net
-        for k in np.flatnonzero(over).tolist():
+        for k in over.nonzero()[0].tolist():
             i = int(idx[k])
             lane = lanes[i]
             if lane[:1] == ":":
@@ -718,7 +718,7 @@ class NLKController(_Base):
         # SUMO's lane-change wishes are read at about intent_hz per vehicle (staggered), as a
         # person glances at the mirrors: reading them every step costs two calls per vehicle
         due = glance & (t >= self._cooldown) & ~self._changing
-        cand = np.flatnonzero(due).tolist()
+        cand = due.nonzero()[0].tolist()
         if self._requests:
             pos_of = {v: i for i, v in enumerate(self.ids)}
             cand = sorted(set(cand) | {pos_of[v] for v in self._requests
@@ -864,7 +864,7 @@ class NLKController(_Base):
             # as if there already (a neighbour lane is on the same edge, so ``== target`` also
             # checks the edge)
             slane, ldir, sch, chn, nb = self._slane, self._lc_dir, self._schain, self._chain, net.neighbour
-            crossing = [(self.ids[k], lane_pos(self.ids[k])) for k in np.flatnonzero(self._changing).tolist()
+            crossing = [(self.ids[k], lane_pos(self.ids[k])) for k in self._changing.nonzero()[0].tolist()
                         if k != i and sch[k] is not chn[k] and nb(slane[k], int(ldir[k])) == target]
             if crossing:
                 groups.append((crossing, 0.0))
@@ -928,7 +928,7 @@ class NLKController(_Base):
 
     def _watch_lane_changes(self, t: float) -> None:
         """Abort running lane changes whose gap closes before the front crosses the lane line."""
-        pending = [i for i in np.flatnonzero(self._changing).tolist() if self._schain[i] is not self._chain[i]]
+        pending = [i for i in self._changing.nonzero()[0].tolist() if self._schain[i] is not self._chain[i]]
         if not pending:
             return
         left = self.fleet.ramp_time_left_s(np.array(pending), 0.5)
@@ -1016,7 +1016,7 @@ class NLKController(_Base):
         every = idx is None         # all egos, in order
         idx = np.arange(self._n) if every else np.asarray(idx, int)
         veh = fleet.vehicle
-        chg = np.flatnonzero(self._changing[idx])
+        chg = self._changing[idx].nonzero()[0]
         if d_front is None or chg.size:
             fx, fy, _ = model_to_sumo(veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx], self._f2cg[idx])
         if d_front is None:
