@@ -151,8 +151,6 @@ def _demo_figure(path: Path, road, profiles, logs, curves) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .profiles import atomic_write_text  # noqa: F401  (figures are written via a temp file too)
-
     colors = {"balanced": "tab:blue", "cautious": "tab:green", "aggressive": "tab:red"}
     fig, axes = plt.subplots(3, 1, figsize=(11, 12))
     g = road.grid

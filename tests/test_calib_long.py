@@ -2,12 +2,10 @@
 acceptance numbers of issue 4 on whole-highway logs, bounded memory of ``nlk analyze``."""
 
 import json
-import resource
 import subprocess
 import sys
 import textwrap
 
-import numpy as np
 import pytest
 
 from nlk.calibration.fit import fit_profile, noise_ceiling, split_windows

@@ -1,7 +1,5 @@
 """Tests of the 23-section test highway (nlk.networks.build); real netconvert and libsumo."""
 
-import math
-import os
 
 import numpy as np
 import pytest

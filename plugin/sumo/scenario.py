@@ -168,6 +168,14 @@ def run(config=None, profiles=None, speed_mph: float = 75.0, seed: int = 0, dura
         lock.unlink(missing_ok=True)
 
 
+
+def _highway_room(li):
+    """Room beside lanes ``li`` of the test highway: (left, right) in m."""
+    from ...networks import LANE_WIDTH_M, NUM_LANES
+
+    li = np.asarray(li)
+    return (np.where(li + 1 < NUM_LANES, LANE_WIDTH_M, 0.0), np.where(li > 0, LANE_WIDTH_M, 0.0))
+
 def _run(out, config, profiles, speed_mph, seed, duration_s, step_length_s, traci_mode, gui, egos,
          ego_share, traffic_per_hour, progress, figures, stream) -> dict:
     from ...networks import lane_centerline, sections, test_highway_files
@@ -282,14 +290,7 @@ def _run(out, config, profiles, speed_mph, seed, duration_s, step_length_s, trac
     curves, ref = (sections(lane_index=0), ReferenceLine(lane_centerline(0))) if default else (None, None)
     for vid in frames:
         prof_of[vid] = vid[4:] if vid.startswith("ego_") else ""
-    room = None
-    if default:
-        from ...networks import LANE_WIDTH_M, NUM_LANES
-
-        def room(li):
-            li = np.asarray(li)
-            return (np.where(li + 1 < NUM_LANES, LANE_WIDTH_M, 0.0), np.where(li > 0, LANE_WIDTH_M, 0.0))
-    rows = summ.summarize(frames, prof_of, curves, ref, room)
+    rows = summ.summarize(frames, prof_of, curves, ref, _highway_room if default else None)
     table = out / "summary.csv"
     buf = io.StringIO(newline="")
     w = csv.DictWriter(buf, fieldnames=summ.SUMMARY_COLUMNS)
