@@ -237,6 +237,7 @@ def test_hot_calls_are_libsumo_s_own_and_answer_alike():
         assert hot.getLanePosition("a") == libsumo.vehicle.getLanePosition("a")
         assert hot.getSpeed("a") == libsumo.vehicle.getSpeed("a")
         assert hot.getLaneChangeState("a", 1) == libsumo.vehicle.getLaneChangeState("a", 1)
+        assert hot.getSecureGap("a", 30.0, 25.0, 4.5, "a") == libsumo.vehicle.getSecureGap("a", 30.0, 25.0, 4.5, "a")
         lane = libsumo.vehicle.getLaneID("a")
         assert hot.getLastStepVehicleIDs(lane) == libsumo.lane.getLastStepVehicleIDs(lane) == ("a",)
         hot.setLateralLanePosition("a", 0.4)

@@ -39,6 +39,8 @@ import time
 import types
 import zlib
 from collections import deque
+from itertools import compress
+from operator import ne
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,7 +91,7 @@ class Event:
 #: The calls made for every ego and step (or glance), bound by :func:`hot_calls`.
 HOT_CALLS = (("vehicle", "getLaneID"), ("vehicle", "getLanePosition"), ("vehicle", "getSpeed"),
              ("vehicle", "setLateralLanePosition"), ("vehicle", "getLaneChangeState"),
-             ("lane", "getLastStepVehicleIDs"))
+             ("vehicle", "getSecureGap"), ("lane", "getLastStepVehicleIDs"))
 
 
 def hot_calls(api) -> types.SimpleNamespace:
@@ -501,9 +503,9 @@ class NLKController(_Base):
         # 2) where SUMO has the vehicles: arc length of the front on the SUMO lane's line
         if lanes != self._slane:
             lost, lost_why = [], []
-            for i, (ln, old) in enumerate(zip(lanes, self._slane)):
-                if ln == old:
-                    continue
+            before = self._slane
+            for i in compress(range(len(lanes)), map(ne, lanes, before)):     # (the few changed)
+                ln, old = lanes[i], before[i]
                 self._written[i] = np.nan       # on a new lane: write the offset again
                 j = self._schain[i].pos.get(ln, -1)
                 if j < 0:
@@ -668,24 +670,29 @@ class NLKController(_Base):
         cap = fleet.offset_cap_m
         over = np.abs(dstar) > inside
         cap[idx[~over]] = (-np.inf, np.inf)         # the path stays in the lane: no cap
-        net = self.net
-        for k in over.nonzero()[0].tolist():
-            i = int(idx[k])
+        ks = over.nonzero()[0]
+        if not ks.size:
+            return
+        neighbour, busy_on, ids, inf = self.net.neighbour, self._lane_busy, self.ids, math.inf
+        for k, i, d, lim, vk in zip(ks.tolist(), idx[ks].tolist(), dstar[ks].tolist(), inside[ks].tolist(),
+                                    v[ks].tolist()):
             lane = lanes[i]
             if lane[:1] == ":":
                 continue                # on a junction lane: judged after it
-            side = 1 if dstar[k] > 0 else -1
-            col = 1 if side > 0 else 0
-            other = net.neighbour(lane, side)
-            busy = other is not None and self._lane_busy(other, float(pos[i]), float(v[k]), self.ids[i])
-            cap[i, col] = side * inside[k] if busy else side * np.inf
-            cap[i, 1 - col] = -side * np.inf
+            side = 1 if d > 0 else -1
+            other = neighbour(lane, side)
+            busy = other is not None and busy_on(other, float(pos[i]), vk, ids[i])
+            bound = side * lim if busy else side * inf
+            cap[i] = (-inf, bound) if side > 0 else (bound, inf)
 
     def _lane_busy(self, lane_id: str, p: float, v: float, vid: str) -> bool:
         """Whether a vehicle (other than ``vid``) is on ``lane_id`` between ``1.5 s * v + 10 m``
         behind and ``3 s * v + 10 m`` ahead of lane position ``p``."""
         lo, hi = p - 1.5 * v - 10.0, p + 3.0 * v + 10.0
-        return any(lo <= x <= hi for nid, x in self._lane_vehicles(lane_id) if nid != vid)
+        for nid, x in self._lane_vehicles(lane_id):
+            if lo <= x <= hi and nid != vid:
+                return True
+        return False
 
     def _lane_vehicles(self, lane_id: str) -> list:
         """[(id, lane position)] of the vehicles on a lane at this step (one call per lane and
@@ -726,6 +733,7 @@ class NLKController(_Base):
         get_state = self._hot.getLaneChangeState
         sides, ids, requests, since = self._sides, self.ids, self._requests, self._intent_since
         due_l = due.tolist()
+        forget = []
         for i in cand:
             vid = ids[i]
             want = requests.pop(vid, 0) if requests else 0
@@ -748,12 +756,12 @@ class NLKController(_Base):
                         break
                 if want and not strategic:
                     # tactical wishes (speed gain, keep right, cooperation) must persist a moment
-                    if np.isnan(since[i]):
+                    if math.isnan(since[i]):
                         since[i] = t
                     if t - since[i] < self._persist_s - 1e-9:
                         want = 0
                 elif not want:
-                    since[i] = np.nan
+                    forget.append(i)        # (each ego is a candidate once: set after the loop)
             dur = self.lane_change_s
             if strategic or blocked:
                 rem, n = self._room_to_change(vid, lanes[i], pos[i])
@@ -796,6 +804,8 @@ class NLKController(_Base):
             start_dur.append(dur)
             self._lc_dir[i] = want
             self._urgent[i] = strategic
+        if forget:
+            since[forget] = np.nan
         if start_idx:
             idx = np.array(start_idx)
             hint = fleet.s_m[idx].copy()    # base + s is the same on parallel lanes
@@ -883,20 +893,22 @@ class NLKController(_Base):
                     elif lo <= x < p and (back is None or (x, nid) > back):
                         back = (x, nid)
             ve = float(self.speed_mps[i])
-            hw, tc = self.accept_headway_s, max(float(t_cross_s), 0.0)
-
-            def too_short(rear, x_rear, v_rear, front, x_front, v_front):
-                # the gap now and at the crossing against the secure gap (plus the headway)
-                gap, secure = self._gap_secure(rear, x_rear, v_rear, front, x_front, v_front)
-                return min(gap, gap + (v_front - v_rear) * tc) < factor * (secure + hw * v_rear)
-
-            if lead is not None and too_short(vid, p, ve, lead[1], lead[0], self._speed_of(lead[1])):
+            tc = max(float(t_cross_s), 0.0)
+            if lead is not None and self._too_short(vid, p, ve, lead[1], lead[0], self._speed_of(lead[1]), tc,
+                                                    factor):
                 return "leader"
-            if back is not None and too_short(back[1], back[0], self._speed_of(back[1]), vid, p, ve):
+            if back is not None and self._too_short(back[1], back[0], self._speed_of(back[1]), vid, p, ve, tc,
+                                                    factor):
                 return "follower"
         except Exception:   # a vehicle left between the calls: judge again next time
             return "follower"
         return ""
+
+    def _too_short(self, rear, x_rear, v_rear, front, x_front, v_front, t_cross_s, factor) -> bool:
+        """Whether the gap of ``rear`` behind ``front`` now or ``t_cross_s`` from now (at constant
+        speeds) is below ``factor`` times the secure gap plus the headway (see :meth:`_gap_block`)."""
+        gap, secure = self._gap_secure(rear, x_rear, v_rear, front, x_front, v_front)
+        return min(gap, gap + (v_front - v_rear) * t_cross_s) < factor * (secure + self.accept_headway_s * v_rear)
 
     def _gap_secure(self, rear: str, x_rear: float, v_rear: float, front: str, x_front: float,
                     v_front: float) -> tuple:
@@ -906,7 +918,7 @@ class NLKController(_Base):
         car-following model."""
         length_f, _, decel_f = self._vinfo(front)
         gap = x_front - length_f - x_rear - self._vinfo(rear)[1]
-        return gap, float(self.api.vehicle.getSecureGap(rear, v_rear, v_front, decel_f, front))
+        return gap, float(self._hot.getSecureGap(rear, v_rear, v_front, decel_f, front))
 
     def _speed_of(self, vid: str) -> float:
         """Speed of a vehicle (m/s): an ego's from this step's read (no call)."""
@@ -1017,9 +1029,8 @@ class NLKController(_Base):
         idx = np.arange(self._n) if every else np.asarray(idx, int)
         veh = fleet.vehicle
         chg = self._changing[idx].nonzero()[0]
-        if d_front is None or chg.size:
-            fx, fy, _ = model_to_sumo(veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx], self._f2cg[idx])
         if d_front is None:
+            fx, fy, _ = model_to_sumo(veh.x_m[idx], veh.y_m[idx], veh.yaw_rad[idx], self._f2cg[idx])
             s_f, d_f = kernel.track(lines, self._sline[idx], fx, fy, s_hint)
         else:
             s_f, d_f = s_hint.copy(), d_front.copy()
@@ -1029,7 +1040,11 @@ class NLKController(_Base):
             if kk.size:
                 # the front's offset to the target lane: switch SUMO's lane once it is the nearer
                 ii = idx[kk]
-                st, dt_ = kernel.track(lines, fleet.line[ii], fx[kk], fy[kk], fleet.s_m[ii] + self._f2cg[ii])
+                if d_front is None:
+                    fxk, fyk = fx[kk], fy[kk]
+                else:
+                    fxk, fyk, _ = model_to_sumo(veh.x_m[ii], veh.y_m[ii], veh.yaw_rad[ii], self._f2cg[ii])
+                st, dt_ = kernel.track(lines, fleet.line[ii], fxk, fyk, fleet.s_m[ii] + self._f2cg[ii])
                 cross = np.flatnonzero(np.abs(dt_) < np.abs(d_f[kk])).tolist()
                 # the gaps once more, for all before any moveTo (a moved vehicle is not in a
                 # consistent state for its neighbours' queries until the next SUMO step)
