@@ -21,7 +21,6 @@ hence opt-in.
 
 from __future__ import annotations
 
-import cmath
 import math
 import os
 import types
@@ -279,18 +278,22 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
 
 
 @njit(cache=True)
-def _expm1_over(z):
-    """(e^z - 1) / z for complex z (1 + z/2 near 0), as vehicle.discretize_zoh_2x2's E."""
-    if abs(z) < 1e-12:
-        return 1.0 + 0.5 * z
-    if abs(z) < 1e-3:       # series: e^z - 1 loses digits to cancellation here
-        return 1.0 + z * (0.5 + z * (1.0 / 6.0 + z * (1.0 / 24.0 + z / 120.0)))
-    return (cmath.exp(z) - 1.0) / z
+def _e_over(x):
+    """(e^x - 1) / x for real x (1 + x/2 near 0)."""
+    if abs(x) < 1e-12:
+        return 1.0 + 0.5 * x
+    return math.expm1(x) / x
 
 
 @njit(cache=True)
 def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
-    """vehicle.lateral_matrices + discretize_zoh_2x2 for vehicle i at speed v: writes Ad[i], Bd[i]."""
+    """vehicle.lateral_matrices + discretize_zoh_2x2 for vehicle i at speed v: writes Ad[i], Bd[i].
+
+    The same closed form in real arithmetic: with ``M = A dt = m I + N`` and ``N^2 = q^2 I``,
+    ``q`` is real (two real eigenvalues, cosh and sinh) or ``i w`` (an oscillatory pair, cos
+    and sin; then ``E(m + i w)`` and ``E(m - i w)`` are conjugates, ``C`` is the real part of
+    the first and ``S`` its imaginary part over ``w``). Computed every SUMO step for every
+    vehicle whose speed changed, hence no complex functions (a third of the cost)."""
     m_, J = mass[i], inertia[i]
     a, b, c_f, c_r = lf[i], lr[i], cf[i], cr[i]
     A00 = -(c_f + c_r) / (m_ * v)
@@ -302,19 +305,35 @@ def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
     M00, M01, M10, M11 = A00 * dt, A01 * dt, A10 * dt, A11 * dt
     m = 0.5 * (M00 + M11)
     det = M00 * M11 - M01 * M10
-    q = cmath.sqrt(complex(m * m - det))
-    small = abs(q) < 1e-7
-    ch = cmath.cosh(q)
-    sh = 1.0 + q * q / 6.0 if small else cmath.sinh(q) / q
-    Ep, Em = _expm1_over(m + q), _expm1_over(m - q)
-    C = 0.5 * (Ep + Em)
-    if small:
+    disc = m * m - det
+    q = math.sqrt(abs(disc))
+    if q < 1e-7:                # repeated eigenvalue: the limits
+        chr_ = 1.0 + 0.5 * disc
+        shr = 1.0 + disc / 6.0
+        Cr = _e_over(m)
         S = 0.5 + m / 3.0 if abs(m) < 1e-5 else (m * math.exp(m) - math.expm1(m)) / (m * m)
-    else:
-        S = ((Ep - Em) / (2.0 * q)).real
+    elif disc > 0.0:            # real eigenvalues m +- q
+        chr_ = math.cosh(q)
+        shr = math.sinh(q) / q
+        ep, em_ = _e_over(m + q), _e_over(m - q)
+        Cr = 0.5 * (ep + em_)
+        S = (ep - em_) / (2.0 * q)
+    else:                       # an oscillatory pair m +- i q
+        cq, sq = math.cos(q), math.sin(q)
+        chr_ = cq
+        shr = sq / q
+        z = complex(m, q)
+        if abs(z) < 1e-3:       # series: e^z - 1 loses digits to cancellation here
+            e = 1.0 + z * (0.5 + z * (1.0 / 6.0 + z * (1.0 / 24.0 + z / 120.0)))
+            Cr, S = e.real, e.imag / q
+        else:
+            g = math.exp(m)
+            re, im = g * cq - 1.0, g * sq
+            den = m * m + q * q
+            Cr = (re * m + im * q) / den
+            S = ((im * m - re * q) / den) / q
     em = math.exp(m)
     N00, N11 = M00 - m, M11 - m
-    chr_, shr, Cr = ch.real, sh.real, C.real
     Ad[i, 0, 0] = em * (chr_ + shr * N00)
     Ad[i, 0, 1] = em * (shr * M01)
     Ad[i, 1, 0] = em * (shr * M10)
