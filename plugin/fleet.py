@@ -573,7 +573,7 @@ class Fleet:
             veh._Ad, veh._Bd, veh._v_cached, p["mass_kg"], p["yaw_inertia_kgm2"],
             p["cornering_stiffness_front_npr"], p["cornering_stiffness_rear_npr"],
             p["kinematic_speed_mps"], p["cg_to_front_m"], p["cg_to_rear_m"],
-            veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps, self._ok_out())
+            veh.x_m, veh.y_m, veh.yaw_rad, veh.beta_rad, veh.yaw_rate_radps, veh._course, veh._cs, self._ok_out())
 
     def _step_numpy(self, v: np.ndarray) -> None:
         """One step with the reference numpy code."""

@@ -40,6 +40,9 @@ ANGLE_FIELDS = ("s_m", "d_m", "dpsi_rad", "kappa", "near_rad", "far_rad", "near_
                 "far_distance_m", "tangent_weight", "side", "far_s_m", "near_x_m", "near_y_m", "far_x_m",
                 "far_y_m", "ref_x_m", "ref_y_m", "ref_heading_rad")
 _PI = math.pi
+#: The kernel computes each vehicle's cos and sin of its course afresh every this many steps,
+#: and turns the last ones by the change of course in between (see ``_advance``).
+COURSE_EXACT_EVERY = 100
 #: Fleets at least this large use ``NLK_THREADS`` threads (see the module docstring).
 PARALLEL_MIN_VEHICLES = 64
 
@@ -396,7 +399,7 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
             error_clamp, kin_dt, kif_dt, kpn, kpf, integral_limit, max_delta, max_rate, lag_alpha, integral,
             delta_f, noise, wander,
             Ad, Bd, v_cached, mass, inertia, cf, cr, kin_speed, lf_m, lr_m,
-            x_m, y_m, yaw_rad, beta_rad, yaw_rate, ok):
+            x_m, y_m, yaw_rad, beta_rad, yaw_rate, course_prev, cs, ok):
     """``nsub`` closed-loop steps of every vehicle (Fleet.step ``nsub`` times at speeds ``v``);
     every state array is updated in place. ``ok[i]`` (bool, shape (N,)) tells whether vehicle
     i's state was healthy (finite and sane, :func:`healthy`) before and is after the steps. A
@@ -512,8 +515,23 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
                 r1 = vi * t / L
             yaw_mid = yaw_rad[i] + 0.25 * dt * (r0 + r1)
             course = yaw_mid + 0.5 * (b0 + b1)
-            x_m[i] = x_m[i] + vi * dt * math.cos(course)
-            y_m[i] = y_m[i] + vi * dt * math.sin(course)
+            # cos and sin of the course: the last step's (kept per vehicle) turned by the
+            # change of course (well under 0.01 rad) with a Taylor rotation, exact to rounding;
+            # computed afresh every COURSE_EXACT_EVERY steps (counted from the fleet's first
+            # step, so any split into calls gives the same numbers) and after a jump
+            dc = course - course_prev[i]
+            if (step_count + k) % COURSE_EXACT_EVERY == 0 or not abs(dc) < 0.01:
+                cc, sc = math.cos(course), math.sin(course)
+            else:
+                d2 = dc * dc
+                cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 / 720.0))
+                sd = dc * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 / 5040.0)))
+                c0, s0 = cs[i, 0], cs[i, 1]
+                cc, sc = c0 * cd - s0 * sd, s0 * cd + c0 * sd
+            course_prev[i] = course
+            cs[i, 0], cs[i, 1] = cc, sc
+            x_m[i] = x_m[i] + vi * dt * cc
+            y_m[i] = y_m[i] + vi * dt * sc
             yaw_rad[i] = yaw_rad[i] + 0.5 * dt * (r0 + r1)
             beta_rad[i] = b1
             yaw_rate[i] = r1

@@ -311,13 +311,16 @@ class VehicleFleet:
         self._v_cached = np.full(n, np.nan)
         self._Ad = np.zeros((n, 2, 2))
         self._Bd = np.zeros((n, 2))
+        # the compiled kernel's last course angle (rad; NaN: none) and its cos and sin
+        self._course = np.full(n, np.nan)
+        self._cs = np.zeros((n, 2))
 
     def _set_params(self, params: list, arrays: dict) -> None:
         """The vehicles' parameter sets and their field arrays (and what derives from them)."""
         self.params, self._p, self.n = params, arrays, len(params)
         self._kin_min = float(arrays["kinematic_speed_mps"].min()) if self.n else 0.0
 
-    _ARRAYS = ("x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps", "_v_cached", "_Ad", "_Bd")
+    _ARRAYS = ("x_m", "y_m", "yaw_rad", "beta_rad", "yaw_rate_radps", "_v_cached", "_Ad", "_Bd", "_course", "_cs")
 
     def take(self, idx) -> "VehicleFleet":
         """A new fleet with the state of vehicles ``idx`` (in that order)."""
