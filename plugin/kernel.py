@@ -62,6 +62,11 @@ def threads() -> int:
 
 @njit(cache=True, inline="always")
 def _wrap(a):
+    """perception.wrap_angle for one angle: the same formula (a floating-point modulo, slow
+    next to the rest of the perception), skipped for an angle already inside (-pi, pi) whose
+    result it would give to rounding."""
+    if -3.0 < a < 3.0:
+        return a
     return (a + _PI) % (2.0 * _PI) - _PI
 
 
@@ -192,7 +197,7 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
     near_lin = -d / Dn - dpsi + kap * Dn / 2.0
     dx, dy = qx2 - x, qy2 - y
     v_bear = math.atan2(dy * cyaw - dx * syaw, dx * cyaw + dy * syaw)
-    v_range = math.hypot(dx, dy)
+    v_range = math.sqrt(dx * dx + dy * dy)
     v_s = s + dvp
     far_lin_v = -d / dvp - dpsi + qk2 * dvp / 2.0
     kmean = (qh4 - qh3) / (dmax - dmin)
@@ -251,8 +256,9 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
     u = min(max(u, 0.0), 1.0)
     da, db = G[gs[a], _S] - s, G[gs[a + 1], _S] - s
     t_dist = da + u * (db - da)
-    ra = math.hypot(exs[a] - x, eys[a] - y)
-    rb = math.hypot(exs[a + 1] - x, eys[a + 1] - y)
+    ax_, ay_, bx_, by_ = exs[a] - x, eys[a] - y, exs[a + 1] - x, eys[a + 1] - y
+    ra = math.sqrt(ax_ * ax_ + ay_ * ay_)
+    rb = math.sqrt(bx_ * bx_ + by_ * by_)
     t_range = ra + u * (rb - ra)
     t_s = s + t_dist
     k_t = G[gs[1], _K]
