@@ -40,7 +40,7 @@ import types
 import zlib
 from collections import deque
 from itertools import compress
-from operator import ne
+from operator import methodcaller, ne
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,6 +73,8 @@ _GOLDEN = 0.6180339887498949
 #: An ego whose SUMO position is further than this from its model's along the lane is handed
 #: back (SUMO moved it: a jump the driver cannot have made) (m).
 MAX_SHIFT_M = 5.0
+#: Whether a lane id is a junction-internal lane's (``":..."``), as a C-level call for ``map``.
+_IS_JUNCTION = methodcaller("startswith", ":")
 #: An ego whose front is further than max(lane width, this) from its lane centre has left it (m).
 LEFT_LANE_MIN_M = 3.0
 # per-ego arrays of the controller, parallel to the fleet
@@ -1089,7 +1091,7 @@ class NLKController(_Base):
             return
         # on junction lanes with foes the body is kept inside the lane (SUMO's conflict model)
         slane = self._slane
-        on_junction = ([k for k, ln in enumerate(slane) if ln[:1] == ":"] if every else
+        on_junction = (list(compress(range(len(slane)), map(_IS_JUNCTION, slane))) if every else
                        [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"])
         if on_junction:
             net, vps = self.net, self.fleet.vehicle_params
