@@ -4,10 +4,13 @@
 whatever the number of vehicles; at the few hundred vehicles of a SUMO scenario that
 per-operation overhead, not arithmetic, is the cost (~1 µs per vehicle and step). This
 module runs the same arithmetic as one compiled loop per vehicle (numba), ``nsub`` steps at
-a time, operation by operation in the order of the numpy code so both give the same
-numbers (cross-checked in ``tests/test_kernel.py``). The numpy code stays the reference
-(``Fleet(kernel="numpy")``): it is what the docstrings describe and what the kernel is
-tested against.
+a time, operation by operation in the order of the numpy code, so both give the same
+numbers to rounding (cross-checked in ``tests/test_kernel.py`` to 1e-9 after hundreds of
+steps). Where the loop computes a quantity a cheaper way it says so: the exact ZOH in real
+arithmetic, cos and sin of the course by rotation, the angle wrap skipped inside (-3, 3).
+Any split of the steps into calls gives identical numbers (tested). The numpy code stays
+the reference (``Fleet(kernel="numpy")``): it is what the docstrings describe and what the
+kernel is tested against.
 
 Nothing is compiled at import; the first call compiles (a few seconds) and caches the
 machine code next to this file (``cache=True``) or in ``NUMBA_CACHE_DIR``.
