@@ -233,14 +233,21 @@ def test_keyframe_curve_slices_match_the_masks():
 
 
 def test_arc_driven_by_both_kernels_keeps_the_lane():
-    """A plain sanity run: on a 620 m arc both kernels keep a vehicle within 1 m of the centre."""
+    """A plain sanity run: on a 620 m arc both kernels keep a vehicle within 1 m of the centre,
+    and after 3000 steps (the compiled one in calls of 7 steps, its cos and sin of the course
+    turned between exact ones) their poses still agree to rounding."""
     lines = RoadLines()
     a = lines.add(arc_polyline(620.0, 1500.0, step_m=1.0), 4.0)
+    got = {}
     for kern in ("numpy", "compiled"):
         f = Fleet(lines, ["balanced"], [a], seed=3, kernel=kern)
         f.place(10.0, 0.0, 0.0, 30.0)
-        f.advance(30.0, 3000)
+        for _ in range(3000 // 7):
+            f.advance(30.0, 7)
+        f.advance(30.0, 3000 % 7)
         assert abs(float(f.d_m[0])) < 1.0, kern
+        got[kern] = (f.vehicle.x_m[0], f.vehicle.y_m[0], f.vehicle.yaw_rad[0], f.d_m[0])
+    assert_allclose(got["compiled"], got["numpy"], rtol=0, atol=1e-8)
 
 
 def test_compiled_health_check_matches_the_numpy_one():
