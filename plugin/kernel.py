@@ -66,8 +66,8 @@ def threads() -> int:
 @njit(cache=True, inline="always")
 def _wrap(a):
     """perception.wrap_angle for one angle: the same formula (a floating-point modulo, slow
-    next to the rest of the perception), skipped for an angle already inside (-pi, pi) whose
-    result it would give to rounding."""
+    next to the rest of the perception), skipped for an angle inside (-3, 3), already wrapped,
+    whose result it would only round."""
     if -3.0 < a < 3.0:
         return a
     return (a + _PI) % (2.0 * _PI) - _PI
@@ -583,7 +583,8 @@ def healthy(x, y, yaw, beta, r, delta, d, out, still=False):
     """Fleet.healthy in one pass: ``out[i]`` whether vehicle i's state is finite and sane (with
     ``still``: and ``out[i]`` was True)."""
     for i in range(x.shape[0]):
-        out[i] = (out[i] or not still) and _healthy_one(i, x, y, yaw, beta, r, delta, d)
+        was = out[i] if still else True
+        out[i] = was and _healthy_one(i, x, y, yaw, beta, r, delta, d)
 
 
 @njit(cache=True)

@@ -103,7 +103,8 @@ def hot_calls(api) -> types.SimpleNamespace:
     arguments on to the compiled ``libsumo._libsumo.vehicle_getLaneID``; the compiled one is
     bound here directly, which saves a Python call (about 0.06 µs, a quarter of the call) on
     each of the 4-5 calls per ego and step. Any other API (TraCI, a wrapper around libsumo, a
-    test's stand-in) keeps its own functions. ``tests/test_sumo_controller.py`` checks both give the same answers.
+    test's stand-in) keeps its own functions. ``tests/test_sumo_controller.py`` checks that both
+    give the same answers.
     """
     lib = getattr(api, "_libsumo", None) if api is sys.modules.get("libsumo") else None
     out = {}
@@ -484,7 +485,7 @@ class NLKController(_Base):
         w0 = time.perf_counter()
         if rec is None:
             ok = fleet.advance(v, nsub, health=True)
-        else:
+        else:       # recorded 100 Hz rows: a sick ego is handed back before its first row
             sick = ~fleet.healthy()
             if sick.any():
                 lanes, pos, v = self._hand_back_sick(sick, lanes, pos, v, t)

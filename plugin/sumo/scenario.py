@@ -168,13 +168,13 @@ def run(config=None, profiles=None, speed_mph: float = 75.0, seed: int = 0, dura
         lock.unlink(missing_ok=True)
 
 
-
 def _highway_room(li):
     """Room beside lanes ``li`` of the test highway: (left, right) in m."""
     from ...networks import LANE_WIDTH_M, NUM_LANES
 
     li = np.asarray(li)
     return (np.where(li + 1 < NUM_LANES, LANE_WIDTH_M, 0.0), np.where(li > 0, LANE_WIDTH_M, 0.0))
+
 
 def _run(out, config, profiles, speed_mph, seed, duration_s, step_length_s, traci_mode, gui, egos,
          ego_share, traffic_per_hour, progress, figures, stream) -> dict:
