@@ -457,8 +457,10 @@ class DriverArray:
         out._gains()
         for name in self._ARRAYS:       # (indexing with an index array copies)
             setattr(out, name, getattr(self, name)[idx])
+        rows = idx.tolist()
         for name in self._LISTS:
-            setattr(out, name, [getattr(self, name)[i] for i in idx])
+            items = getattr(self, name)
+            setattr(out, name, [items[i] for i in rows])
         out._buf_len = self._buf_len
         out._buf = self._buf[idx]       # the rows of idx, the head shared as before
         out._head = self._head

@@ -51,6 +51,13 @@ def _path_curvature(s, heading, dstar, span_m):
     return road + lateral
 
 
+
+def _rows_kept(n: int, removed) -> np.ndarray:
+    """The rows 0..n-1 not in ``removed`` (ascending ints; as ``np.setdiff1d``, without its sort)."""
+    keep = np.ones(n, bool)
+    keep[np.asarray(removed, int)] = False
+    return keep.nonzero()[0]
+
 class Fleet:
     """Many NLK-steered vehicles on reference lines.
 
@@ -121,10 +128,7 @@ class Fleet:
         self._all = np.arange(n)
         self._path_cache: dict = {}
         self._path_used = 0
-        self._path_grid = np.zeros(0)
-        self._path_lower = np.zeros(0)
-        self._path_kappa = np.zeros(0)
-        self._path_upper = np.zeros(0)
+        self._path_views(np.zeros((0, 4)))
         self._path_off = np.zeros(n, int)
         self._path_cnt = np.zeros(n, int)
         self._assign_paths(np.arange(n))
@@ -166,20 +170,23 @@ class Fleet:
                 self._append_path(dstar, kpath, lower, upper)
             self._path_off[i], self._path_cnt[i] = self._path_cache[key]
 
+    def _path_views(self, table: np.ndarray) -> None:
+        """The path buffers as the columns (d*, curvature, lower, upper) of one (M, 4) table:
+        a lookup at one grid index reads one cache line, not four (the kernel's perception
+        reads three indices per vehicle and step, mostly from memory the SUMO step evicted)."""
+        self._path_table = table
+        self._path_grid, self._path_kappa, self._path_lower, self._path_upper = (table[:, k] for k in range(4))
+
     def _append_path(self, *columns) -> None:
         """Append one preferred path's grid columns (d*, curvature, lower, upper) to the
         path buffers, which grow by doubling (a vehicle meeting a new line costs that line's
         length, not the length of every path so far)."""
         used, n = self._path_used, len(columns[0])
-        names = ("_path_grid", "_path_kappa", "_path_lower", "_path_upper")
-        if used + n > len(self._path_grid):
-            cap = max(used + n, 2 * len(self._path_grid))
-            for name in names:
-                buf = np.zeros(cap)
-                buf[:used] = getattr(self, name)[:used]
-                setattr(self, name, buf)
-        for name, col in zip(names, columns):
-            getattr(self, name)[used:used + n] = col
+        if used + n > len(self._path_table):
+            table = np.zeros((max(used + n, 2 * len(self._path_table)), 4))
+            table[:used] = self._path_table[:used]
+            self._path_views(table)
+        self._path_table[used:used + n] = np.column_stack(columns)
         self._path_used = used + n
 
     def _path_index(self, s_m, idx):
@@ -353,11 +360,13 @@ class Fleet:
 
     def remove(self, idx) -> None:
         """Drop vehicles ``idx`` from the fleet (the others keep their state and order)."""
-        keep = np.setdiff1d(np.arange(self.n), np.asarray(idx, int))
+        keep = _rows_kept(self.n, idx)
         for name in self._ARRAYS:       # (indexing with an index array copies)
             setattr(self, name, getattr(self, name)[keep])
+        rows = keep.tolist()
         for name in self._LISTS:
-            setattr(self, name, [getattr(self, name)[i] for i in keep])
+            items = getattr(self, name)
+            setattr(self, name, [items[i] for i in rows])
         self.vehicle = self.vehicle.take(keep)
         self.driver = self.driver.take(keep)
         if self.angles is not None and self.angles is getattr(self, "_ang_view", None):
@@ -479,6 +488,26 @@ class Fleet:
         self._own(veh, "x_m", "y_m", "yaw_rad")
         return kernel.reanchor(self.lines, line, s_m, front_to_cg_m, self.line, self.s_m, veh.x_m, veh.y_m,
                                veh.yaw_rad, max_shift_m)
+
+    def paths_leaving_lane(self, idx, speed_mps):
+        """Vehicles ``idx`` whose preferred path, where their preview looks now
+        (:meth:`preferred_offset_ahead` at speeds ``speed_mps``, m/s), leaves the lane: its
+        offset is beyond their in-lane limit (:meth:`in_lane_limit_m` of the lane's width at
+        their position). The offset caps (``offset_cap_m``) of the others are lifted (set to
+        (-inf, inf)). Returns ``(rows, dstar_m, inside_m)``: those vehicles (ints, in the order
+        of ``idx``), their preferred offsets (m) and in-lane limits (m, >= 0)."""
+        idx = np.asarray(idx, int)
+        if self.kernel != "compiled":
+            dstar = self.preferred_offset_ahead(idx, speed_mps)
+            inside = self.in_lane_limit_m(self.lines.width_at(self.line[idx], self.s_m[idx]), idx)
+            over = np.abs(dstar) > inside
+            self.offset_cap_m[idx[~over]] = (-np.inf, np.inf)
+            return idx[over], dstar[over], inside[over]
+        from . import kernel
+
+        return kernel.paths_leaving_lane(self.lines, self.line, self.s_m, speed_mps, self._path_lead,
+                                         self._path_off, self._path_cnt, self._path_grid,
+                                         self.vehicle._p["width_m"], self._edge_margin, idx, self.offset_cap_m)
 
     def _own(self, obj, *names) -> None:
         """Make the named state arrays of ``obj`` contiguous float arrays of their own (the

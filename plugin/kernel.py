@@ -442,19 +442,45 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
         if vk != v_cached[i]:       # the exact ZOH of the lateral model at this speed
             zoh_one(i, mass, inertia, lf_m, lr_m, cf, cr, vk, dt, Ad, Bd)
             v_cached[i] = vk
+        # the step counters of the loop, kept as wrapping counters (an integer modulo in the
+        # loop costs more than the rest of a driver step): the perception phase, the delay
+        # line's write and read slots and the course's exact-recompute phase
+        pe = perception_every[i]
+        phase = step_count % pe
+        hk = head % blen
+        dk = (hk - delay_steps[i]) % blen
+        exact = step_count % COURSE_EXACT_EVERY
+        # the vehicle's state and parameters in locals for its steps, its state written back
+        # after them: the compiler cannot tell the arrays apart, so every store to one would
+        # make it load all the others again (the same operations in the same order as on the
+        # arrays: the same numbers)
+        x, y, yaw, beta, yr, s_cur = x_m[i], y_m[i], yaw_rad[i], beta_rad[i], yaw_rate[i], s_m[i]
+        integ, dl, nz, wd = integral[i], delta_f[i], noise[i], wander[i]
+        en_now, ef_now, ff_now = e_near[i], e_far[i], feedforward[i]
+        cprev, cs0, cs1 = course_prev[i], cs[i, 0], cs[i, 1]
+        na, nb, wa, wb = noise_a[i], noise_b[i], wander_a[i], wander_b[i]
+        clamp, kin, kif, kp_n, kp_f = error_clamp[i], kin_dt[i], kif_dt[i], kpn[i], kpf[i]
+        ilim, mdelta, mrate, alpha = integral_limit[i], max_delta[i], max_rate[i], lag_alpha[i]
+        a00, a01, a10, a11, bd0, bd1 = Ad[i, 0, 0], Ad[i, 0, 1], Ad[i, 1, 0], Ad[i, 1, 1], Bd[i, 0], Bd[i, 1]
+        hold = any_hold and inattentive[i]
+        kinematic = vi < kin_speed[i]
+        lf_i, lr_i = lf_m[i], lr_m[i]
+        sr = short[i]
+        cp = chunk_pos[i]
         for k in range(nsub):
             # perception, at its own rate
-            if perceive_now or (step_count + k) % perception_every[i] == 0:
-                _perceive_one(i, vi, G, E, off, cnt, n2, length, inv_ds, ds, cap, U, line, x_m[i], y_m[i],
-                              yaw_rad[i], s_m[i], near_distance[i], far_preview[i], ang, gs, scratch)
+            if perceive_now or phase == 0:
+                _perceive_one(i, vi, G, E, off, cnt, n2, length, inv_ds, ds, cap, U, line, x, y, yaw, s_cur,
+                              near_distance[i], far_preview[i], ang, gs, scratch)
                 a = ang[i]
                 s, d = a[0], a[1]
+                s_cur = s
                 s_m[i], d_m[i] = s, d
                 Dn = near_distance[i]
                 lead = path_lead[i] * vi
                 s_here = s + lead
                 s_near = s + lead + Dn
-                wnd = wander[i]
+                wnd = wd
                 po, pc = p_off[i], p_cnt[i]
                 clo, chi = offset_cap[i, 0], offset_cap[i, 1]
                 j = _path_index(s_here, inv_ds, po, pc)
@@ -478,73 +504,83 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
                     kp = kp + (_extra(s_ff + h2, e_from[i], e_s0[i], e_len[i])
                                - 2.0 * _extra(s_ff, e_from[i], e_s0[i], e_len[i])
                                + _extra(s_ff - h2, e_from[i], e_s0[i], e_len[i])) / (h2 * h2)
-                feedforward[i] = ff_gain[i] * (steer_gain[i, 0] + steer_gain[i, 1] * vi * vi) * kp
-                e_near[i] = a[4] + perception_noise[i, 0] - near_p
-                e_far[i] = a[5] + perception_noise[i, 1] - (1.0 - far_anticipation[i]) * far_p
+                ff_now = ff_gain[i] * (steer_gain[i, 0] + steer_gain[i, 1] * vi * vi) * kp
+                en_now = a[4] + perception_noise[i, 0] - near_p
+                ef_now = a[5] + perception_noise[i, 1] - (1.0 - far_anticipation[i]) * far_p
+                feedforward[i], e_near[i], e_far[i] = ff_now, en_now, ef_now
             if perceive_now:
                 break
             # driver
-            hk = (head + k) % blen
-            buf[i, hk, 0] = e_near[i]
-            buf[i, hk, 1] = e_far[i]
-            buf[i, hk, 2] = feedforward[i]
-            dk = (hk - delay_steps[i]) % blen
+            buf[i, hk, 0] = en_now
+            buf[i, hk, 1] = ef_now
+            buf[i, hk, 2] = ff_now
             en, ef, ff = buf[i, dk, 0], buf[i, dk, 1], buf[i, dk, 2]
-            r = short[i]
-            if r < 0:
-                w0, w1 = chunk[i, chunk_pos[i] + k, 0], chunk[i, chunk_pos[i] + k, 1]
+            if sr < 0:
+                w0, w1 = chunk[i, cp + k, 0], chunk[i, cp + k, 1]
             else:
-                w0, w1 = extra[r, k, 0], extra[r, k, 1]
-            noise[i] = noise_a[i] * noise[i] + noise_b[i] * w0
-            wander[i] = wander_a[i] * wander[i] + wander_b[i] * w1
-            c = error_clamp[i]
-            di = kin_dt[i] * min(max(en, -c), c) + kif_dt[i] * min(max(ef, -c), c)
-            integral_before = integral[i]
-            dl = delta_f[i]
-            if abs(dl) >= max_delta[i] and _sign(di) == _sign(dl):
+                w0, w1 = extra[sr, k, 0], extra[sr, k, 1]
+            nz = na * nz + nb * w0
+            wd = wa * wd + wb * w1
+            di = kin * min(max(en, -clamp), clamp) + kif * min(max(ef, -clamp), clamp)
+            integral_before = integ
+            if abs(dl) >= mdelta and _sign(di) == _sign(dl):
                 di = 0.0
-            lim = integral_limit[i]
-            integral[i] = min(max(integral[i] + di, -lim), lim)
-            u = kpn[i] * en + kpf[i] * ef + integral[i] + ff + noise[i]
-            rate = max_rate[i]
-            stp = min(max(lag_alpha[i] * (u - dl), -rate), rate)
-            new = min(max(dl + stp, -max_delta[i]), max_delta[i])
-            if any_hold and inattentive[i]:
+            integ = min(max(integ + di, -ilim), ilim)
+            u = kp_n * en + kp_f * ef + integ + ff + nz
+            stp = min(max(alpha * (u - dl), -mrate), mrate)
+            new = min(max(dl + stp, -mdelta), mdelta)
+            if hold:
                 new = dl
-                integral[i] = integral_before
-            delta_f[i] = new
+                integ = integral_before
+            dl = new
             # vehicle
-            b0, r0 = beta_rad[i], yaw_rate[i]
-            b1 = Ad[i, 0, 0] * b0 + Ad[i, 0, 1] * r0 + Bd[i, 0] * new
-            r1 = Ad[i, 1, 0] * b0 + Ad[i, 1, 1] * r0 + Bd[i, 1] * new
-            if vi < kin_speed[i]:
-                L = lf_m[i] + lr_m[i]
+            b0, r0 = beta, yr
+            b1 = a00 * b0 + a01 * r0 + bd0 * new
+            r1 = a10 * b0 + a11 * r0 + bd1 * new
+            if kinematic:
+                L = lf_i + lr_i
                 t = math.tan(new)
-                b1 = math.atan(lr_m[i] / L * t)
+                b1 = math.atan(lr_i / L * t)
                 r1 = vi * t / L
-            yaw_mid = yaw_rad[i] + 0.25 * dt * (r0 + r1)
+            yaw_mid = yaw + 0.25 * dt * (r0 + r1)
             course = yaw_mid + 0.5 * (b0 + b1)
             # cos and sin of the course: the last step's (kept per vehicle) turned by the
             # change of course (well under 0.01 rad) with a Taylor rotation, exact to rounding;
             # computed afresh every COURSE_EXACT_EVERY steps (counted from the fleet's first
             # step, so any split into calls gives the same numbers) and after a jump
-            dc = course - course_prev[i]
-            if (step_count + k) % COURSE_EXACT_EVERY == 0 or not abs(dc) < 0.01:
+            dc = course - cprev
+            if exact == 0 or not abs(dc) < 0.01:
                 cc, sc = math.cos(course), math.sin(course)
             else:
                 d2 = dc * dc
                 cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 / 720.0))
                 sd = dc * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 / 5040.0)))
-                c0, s0 = cs[i, 0], cs[i, 1]
-                cc, sc = c0 * cd - s0 * sd, s0 * cd + c0 * sd
-            course_prev[i] = course
-            cs[i, 0], cs[i, 1] = cc, sc
-            x_m[i] = x_m[i] + vi * dt * cc
-            y_m[i] = y_m[i] + vi * dt * sc
-            yaw_rad[i] = yaw_rad[i] + 0.5 * dt * (r0 + r1)
-            beta_rad[i] = b1
-            yaw_rate[i] = r1
-            s_m[i] = s_m[i] + vi * dt
+                cc, sc = cs0 * cd - cs1 * sd, cs1 * cd + cs0 * sd
+            cprev = course
+            cs0, cs1 = cc, sc
+            x = x + vi * dt * cc
+            y = y + vi * dt * sc
+            yaw = yaw + 0.5 * dt * (r0 + r1)
+            beta = b1
+            yr = r1
+            s_cur = s_cur + vi * dt
+            phase += 1
+            if phase == pe:
+                phase = 0
+            hk += 1
+            if hk == blen:
+                hk = 0
+            dk += 1
+            if dk == blen:
+                dk = 0
+            exact += 1
+            if exact == COURSE_EXACT_EVERY:
+                exact = 0
+        if perceive_now:
+            continue        # (the perception's outputs are written; the state is as it was)
+        x_m[i], y_m[i], yaw_rad[i], beta_rad[i], yaw_rate[i], s_m[i] = x, y, yaw, beta, yr, s_cur
+        integral[i], delta_f[i], noise[i], wander[i] = integ, dl, nz, wd
+        course_prev[i], cs[i, 0], cs[i, 1] = cprev, cs0, cs1
     if not perceive_now:
         healthy(x_m, y_m, yaw_rad, beta_rad, yaw_rate, delta_f, d_m, ok, True)
     return touched
@@ -619,6 +655,65 @@ def _reanchor(G, off, cnt, n2, length, inv_ds, ds, sline, s_sumo, front_to_cg, l
         y[i] = y[i] + sh * math.sin(h)
         yaw[i] = yaw[i] + k * sh
         s_m[i] = s_m[i] + sh
+
+
+@njit(cache=True)
+def _paths_leaving_lane(G, off, n2, length, inv_ds, line, s_m, v, path_lead, p_off, p_cnt, path_grid, body_w,
+                        margin, idx, cap, rows, dstar, inside):
+    m = 0
+    for r in range(idx.shape[0]):
+        i = idx[r]
+        s = s_m[i]
+        d = path_grid[_path_index(s + path_lead[i] * v[r], inv_ds, p_off[i], p_cnt[i])]
+        w = _frame(G, off, n2, length, inv_ds, line[i], s)[4]
+        lim = max(0.5 * w - 0.5 * body_w[i] - margin[i], 0.0)
+        if abs(d) > lim:
+            rows[m], dstar[m], inside[m] = i, d, lim
+            m += 1
+        else:
+            cap[i, 0], cap[i, 1] = -np.inf, np.inf
+    return m
+
+
+def paths_leaving_lane(lines, line, s_m, speed_mps, path_lead, path_off, path_cnt, path_grid, body_width_m,
+                       edge_margin_m, idx, offset_cap_m):
+    """Fleet.paths_leaving_lane in one compiled pass (same arithmetic as its numpy code):
+    ``speed_mps`` and ``idx`` have one entry per vehicle asked, every other array one per
+    vehicle of the fleet; ``offset_cap_m`` (N, 2) is written in place."""
+    idx = _as(idx, np.shape(idx)[0], np.int64)
+    k = idx.shape[0]
+    rows, dstar, inside = np.empty(k, np.int64), np.empty(k), np.empty(k)
+    m = _paths_leaving_lane(lines.grid_table, lines.offset, lines._n2, lines.length, lines._inv_ds, line, s_m,
+                            _as(speed_mps, k, float), path_lead, path_off, path_cnt, path_grid, body_width_m,
+                            edge_margin_m, idx, offset_cap_m, rows, dstar, inside)
+    return rows[:m], dstar[:m], inside[:m]
+
+
+@njit(cache=True)
+def _off_lane(G, off, n2, length, inv_ds, line, s, d, min_m, max_m, out):
+    m = 0
+    for i in range(s.shape[0]):
+        di = d[i]
+        if not math.isfinite(di) or not math.isfinite(s[i]):
+            out[m] = i
+            m += 1
+            continue
+        lim = min(max(_frame(G, off, n2, length, inv_ds, line[i], s[i])[4], min_m), max_m)
+        if not abs(di) < lim:
+            out[m] = i
+            m += 1
+    return m
+
+
+def off_lane(lines, line, s, d, min_m, max_m):
+    """Positions k whose offset ``d[k]`` (m) is not finite or not below the lane's width at
+    (``line[k]``, ``s[k]``), clipped to [``min_m``, ``max_m``] (m): the fronts that have left
+    their lane (ints, ascending; usually none)."""
+    n = np.shape(s)[0]
+    out = np.empty(n, np.int64)
+    m = _off_lane(lines.grid_table, lines.offset, lines._n2, lines.length, lines._inv_ds, _as(line, n, np.int64),
+                  _as(s, n, float), _as(d, n, float), float(min_m), float(max_m), out)
+    return out[:m]
 
 
 def reanchor(lines, sline, s_sumo, front_to_cg, line, s_m, x, y, yaw, max_shift_m):

@@ -344,3 +344,46 @@ def test_move_front_to_matches_the_numpy_composition():
     s_after, d_after = lines.project(f.line, veh.x_m, veh.y_m, f.s_m, hint_is_close=True)
     _, d_before = lines.project(f.line, x0, y0, s0, hint_is_close=True)
     assert_allclose(d_after[moved], d_before[moved], rtol=0, atol=2e-4)
+
+
+def test_paths_leaving_lane_compiled_equals_numpy():
+    """Fleet.paths_leaving_lane (the adapter's occupied-lane rule) gives the same vehicles,
+    preferred offsets, in-lane limits and lifted caps with the compiled pass as with its numpy
+    code, on curves where some paths cut across a lane line and some stay inside."""
+    lines, a, b = _two_lane_road()
+    fleets = {k: _fleet(k, lines, a, b, n=24) for k in ("numpy", "compiled")}
+    out = {}
+    for k, f in fleets.items():
+        f.place(np.linspace(40.0, 900.0, f.n), 0.0, 0.0, 25.0)
+        f.offset_cap_m[:] = (-0.2, 0.3)
+        idx = np.flatnonzero(np.arange(f.n) % 4 != 3)        # (the others are not asked)
+        speed = np.linspace(20.0, 30.0, idx.size)
+        out[k] = f.paths_leaving_lane(idx, speed) + (f.offset_cap_m.copy(),)
+    (rn, dn, ln, cn), (rc, dc, lc, cc) = out["numpy"], out["compiled"]
+    np.testing.assert_array_equal(rc, rn)
+    assert_allclose(dc, dn, rtol=0, atol=1e-12)
+    assert_allclose(lc, ln, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(cc, cn)
+    assert 2 <= rn.size <= 16 and (ln >= 0).all() and (np.abs(dn) > ln).all()
+    lifted = np.isinf(cn).all(axis=1)
+    assert lifted.sum() == 18 - rn.size and not lifted[3::4].any() and not lifted[rn].any()
+
+
+def test_off_lane_finds_the_fronts_beyond_the_clipped_width():
+    """kernel.off_lane against its numpy definition: not finite, or |d| not below the lane
+    width at (line, s) clipped to [min, max]; a NaN arc length is off lane (no lookup)."""
+    from nlk.plugin import kernel
+
+    lines, a, b = _two_lane_road()
+    n = 40
+    rng = np.random.default_rng(3)
+    line = np.where(rng.random(n) < 0.5, a, b)
+    s = rng.uniform(0.0, 900.0, n)
+    d = rng.uniform(-5.0, 5.0, n)
+    d[3], s[7], d[11] = np.nan, np.nan, np.inf
+    for lo, hi in ((3.0, 10.0), (3.6, 3.8), (0.0, 1.0)):
+        w = lines.width_at(line, np.where(np.isfinite(s), s, 0.0))
+        lim = np.minimum(np.maximum(w, lo), hi)
+        want = np.flatnonzero(~(np.isfinite(d) & np.isfinite(s) & (np.abs(d) < lim)))
+        np.testing.assert_array_equal(kernel.off_lane(lines, line, s, d, lo, hi), want)
+        assert {3, 7, 11} <= set(want.tolist()) and 3 < want.size < n

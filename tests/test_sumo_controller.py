@@ -261,3 +261,67 @@ def test_hot_calls_are_libsumo_s_own_and_answer_alike():
         assert shim.getLastStepVehicleIDs is libsumo.lane.getLastStepVehicleIDs
     finally:
         libsumo.close()
+
+
+def test_wishes_read_in_one_pass_answer_as_one_by_one():
+    """``_read_wishes`` (the egos' lane-change wishes in one pass of calls) gives each ego the
+    (want, strategic, blocked) of ``_wish`` and forgets the same pending tactical wishes, on
+    lanes with one, two or no neighbour and on a junction lane, for every state bit pattern
+    that matters; the two-sided egos are left to ``_wish`` and a second side is never asked
+    after a want. Checked against a scripted state table (SUMO's own answers depend on the
+    traffic of one step; the real calls are covered by the lane-change runs)."""
+    import itertools
+    import types
+
+    from nlk.plugin.sumo import controller as C
+
+    L, R, S, B, T = C._LCA_LEFT, C._LCA_RIGHT, C._LCA_STRATEGIC, C._LCA_BLOCKED, C._LCA_TRACI
+    speed = 128         # a kept reason that is not strategic
+    pieces = [0, L, R, L | R, S, speed, B, T]
+    patterns = sorted({sum(c) for n in range(4) for c in itertools.combinations(pieces, n)})
+    states = [(a, b) for a in patterns for b in (0, T | L | speed, T | R | S, a | T)]
+    neighbours = {"one_left": {1: "x"}, "one_right": {-1: "x"}, "both": {1: "x", -1: "y"}, "none": {}}
+    lanes_of = list(neighbours) + [":junction_0"]
+    rng = np.random.default_rng(5)
+    n = 400
+    lanes = [lanes_of[k] for k in rng.integers(0, len(lanes_of), n)]
+    table = {(f"v{i}", d): states[rng.integers(0, len(states))] for i in range(n) for d in (1, -1)}
+    asked = []
+
+    def state(vid, direction):
+        asked.append((vid, direction))
+        return table[(vid, direction)]
+
+    c = NLKController.__new__(NLKController)
+    c.ids = [f"v{i}" for i in range(n)]
+    c._sides, c._wish_plan, c._judged = {}, {}, {}
+    c.net = types.SimpleNamespace(neighbour=lambda lane, d: neighbours.get(lane, {}).get(d))
+    c._hot = types.SimpleNamespace(getLaneChangeState=state)
+    c._intent_since = np.where(rng.random(n) < 0.5, 3.0, np.nan)
+    rows = sorted(rng.choice(n, 300, replace=False).tolist())
+    read, forget = c._read_wishes(rows, lanes)
+    asked_batch, asked[:] = list(asked), []
+    expect = {i: c._wish(c.ids[i], lanes[i]) for i in rows if lanes[i][:1] != ":"}
+    got = {i: (c._wish(c.ids[i], lanes[i]) if read.get(i, 1) is None else read.get(i, (0, False, False)))
+           for i in rows if lanes[i][:1] != ":"}
+    assert got == expect
+    wants = {i for i, f in expect.items() if f[0] or f[2]}
+    assert wants <= set(read) and all(read[i] is None for i in set(read) - wants)
+    assert all(lanes[i] == "both" for i, f in read.items() if f is None)
+    pending = {i for i in rows if not np.isnan(c._intent_since[i])}
+    assert set(forget) == {i for i in pending if i in expect and not (expect[i][0] or expect[i][2])
+                           and read.get(i, 0) is not None}
+    # one call per single-sided ego, none on a junction or without a neighbour
+    assert sorted(asked_batch) == sorted((c.ids[i], next(iter(neighbours[lanes[i]])))
+                                         for i in rows if lanes[i] in ("one_left", "one_right"))
+    # _wish asks the right side only while the left gave no want
+    for i in rows:
+        if lanes[i] == "both":
+            asked.clear()
+            f = c._wish(c.ids[i], lanes[i])
+            left = C.NLKController._wish_of(table[(c.ids[i], 1)], 1, L, (0, False, False))
+            assert asked == ([(c.ids[i], 1)] if left[0] else [(c.ids[i], 1), (c.ids[i], -1)])
+            assert f == (left if left[0] else C.NLKController._wish_of(table[(c.ids[i], -1)], -1, R, left))
+    assert c._read_wishes(rows, lanes) == (read, forget)       # again, from the judgements kept
+    assert len(wants) > 20 and len(forget) > 10 and any(f[0] for f in expect.values())
+    assert any(f[2] and not f[0] for f in expect.values())

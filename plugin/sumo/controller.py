@@ -39,14 +39,14 @@ import time
 import types
 import zlib
 from collections import deque
-from itertools import compress
-from operator import methodcaller, ne
+from itertools import compress, repeat
+from operator import getitem, is_, itemgetter, methodcaller, ne
 from dataclasses import dataclass
 
 import numpy as np
 
 from .. import kernel
-from ..fleet import Fleet
+from ..fleet import Fleet, _rows_kept
 from ..profiles import load_profile
 from ..road import RoadLines
 from .frames import front_to_cg_m, model_to_sumo, sumo_to_model
@@ -75,6 +75,7 @@ _GOLDEN = 0.6180339887498949
 MAX_SHIFT_M = 5.0
 #: Whether a lane id is a junction-internal lane's (``":..."``), as a C-level call for ``map``.
 _IS_JUNCTION = methodcaller("startswith", ":")
+_FIRST, _SECOND = itemgetter(0), itemgetter(1)
 #: An ego whose front is further than max(lane width, this) from its lane centre has left it (m).
 LEFT_LANE_MIN_M = 3.0
 # per-ego arrays of the controller, parallel to the fleet
@@ -203,8 +204,13 @@ class NLKController(_Base):
         self.intent_hz = float(intent_hz)
         self.accept_headway_s = float(accept_headway_s)
         self._gap_range_m = 200.0
-        self._pos_of: dict = {}         # this step's lane position of each ego (m)
-        self._spd_of: dict = {}         # this step's speed of each ego (m/s)
+        # this step's lane positions (m) and speeds (m/s) of the egos read, as lists, and the
+        # row of each ego id in them (rebuilt when the ids change, not every step)
+        self._pos_l: list = []
+        self._spd_l: list = []
+        self._row: dict = {}
+        self._row_ids: list | None = None
+        self._row_len = -1
         self._occupied: dict = {}       # this step's [(id, lane position)] per lane, as asked
         self._vinfo_cache: dict = {}    # id -> (length, minGap, decel), dropped on arrival
         self._watch_every = 1
@@ -214,6 +220,8 @@ class NLKController(_Base):
         self._intent_rate = 1.0
         self._persist_s = 0.3
         self._sides: dict = {}
+        self._wish_plan: dict = {}      # lane -> (direction, 0 left / 1 right) of its one neighbour, or ()
+        self._judged: dict = {}         # SUMO lane-change state -> (left, right), see _judge
         self.stop_speed = float(stop_speed_mps)
         self.resume_speed = float(resume_speed_mps)
         self.recorder = recorder
@@ -424,10 +432,15 @@ class NLKController(_Base):
             pos_l = [r[_VAR_LANEPOSITION] for r in rs]
             spd_l = [r[_VAR_SPEED] for r in rs]
         # the egos' positions and speeds of this step, for the gap checks (no further call)
-        self._pos_of = dict(zip(ids, pos_l))
-        self._spd_of = dict(zip(ids, spd_l))
-        for i in missing:
-            del self._pos_of[ids[i]], self._spd_of[ids[i]]
+        self._pos_l, self._spd_l = pos_l, spd_l
+        if ids is not self._row_ids or len(ids) != self._row_len:
+            # (the list is kept, so its identity cannot pass to another; attaching extends it)
+            self._row = {vid: k for k, vid in enumerate(ids)}
+            self._row_ids, self._row_len = ids, len(ids)
+        if missing:
+            gone = set(missing)
+            self._row = {vid: k for k, vid in enumerate(ids) if k not in gone}
+            self._row_ids = None        # (this step's only)
         return lanes, np.array(pos_l, float), np.array(spd_l, float), missing
 
     def _drop(self, rows, reasons, t, lanes, *arrays):
@@ -436,7 +449,7 @@ class NLKController(_Base):
         self._handback(rows, reasons, t)
         if not self._n:
             return None
-        keep = np.setdiff1d(np.arange(len(lanes)), rows)
+        keep = _rows_kept(len(lanes), rows)
         return ([lanes[i] for i in keep], *(a[keep] for a in arrays))
 
     def _hand_back_sick(self, sick, lanes, pos, v, t):
@@ -667,18 +680,13 @@ class NLKController(_Base):
         idx = (glance & ~self._changing).nonzero()[0]
         if not idx.size:
             return
-        v = self.speed_mps[idx]
-        dstar = fleet.preferred_offset_ahead(idx, v)
-        inside = fleet.in_lane_limit_m(self.lines.width_at(fleet.line[idx], fleet.s_m[idx]), idx)
-        cap = fleet.offset_cap_m
-        over = np.abs(dstar) > inside
-        cap[idx[~over]] = (-np.inf, np.inf)         # the path stays in the lane: no cap
-        ks = over.nonzero()[0]
-        if not ks.size:
+        # (those whose path stays in the lane lose any cap)
+        rows, dstar, inside = fleet.paths_leaving_lane(idx, self.speed_mps[idx])
+        if not rows.size:
             return
+        cap = fleet.offset_cap_m
         neighbour, busy_on, ids, inf = self.net.neighbour, self._lane_busy, self.ids, math.inf
-        for k, i, d, lim, vk in zip(ks.tolist(), idx[ks].tolist(), dstar[ks].tolist(), inside[ks].tolist(),
-                                    v[ks].tolist()):
+        for i, d, lim, vk in zip(rows.tolist(), dstar.tolist(), inside.tolist(), self.speed_mps[rows].tolist()):
             lane = lanes[i]
             if lane[:1] == ":":
                 continue                # on a junction lane: judged after it
@@ -702,15 +710,15 @@ class NLKController(_Base):
         step; egos' positions from this step's read)."""
         here = self._occupied.get(lane_id)
         if here is None:
-            known = self._pos_of
-            here = self._occupied[lane_id] = [(nid, known[nid] if nid in known else self._lane_pos(nid))
+            row, pos_l, lane_pos = self._row.get, self._pos_l, self._lane_pos
+            here = self._occupied[lane_id] = [(nid, pos_l[r] if (r := row(nid)) is not None else lane_pos(nid))
                                               for nid in self._hot.getLastStepVehicleIDs(lane_id)]
         return here
 
     def _lane_pos(self, vid: str) -> float:
         """Lane position of a vehicle (m): an ego's from this step's read (no call)."""
-        x = self._pos_of.get(vid)
-        return float(x) if x is not None else float(self.api.vehicle.getLanePosition(vid))
+        r = self._row.get(vid)
+        return float(self._pos_l[r]) if r is not None else float(self.api.vehicle.getLanePosition(vid))
 
     def _lane_change_intents(self, t: float, lanes, pos, glance) -> list:
         """Start the lane changes SUMO wants (or that were requested); returns the egos handed
@@ -733,30 +741,29 @@ class NLKController(_Base):
             pos_of = {v: i for i, v in enumerate(self.ids)}
             cand = sorted(set(cand) | {pos_of[v] for v in self._requests
                                        if v in pos_of and not self._changing[pos_of[v]]})
-        get_state = self._hot.getLaneChangeState
-        sides, ids, requests, since = self._sides, self.ids, self._requests, self._intent_since
-        due_l = due.tolist()
-        forget = []
+        ids, requests, since = self.ids, self._requests, self._intent_since
+        if requests:
+            due_l = due.tolist()
+            read, forget = None, []
+        else:
+            # the usual case: the wishes of all candidates are read in one pass; the loop below
+            # runs only for the few with one (or with a blocked strategic one)
+            read, forget = self._read_wishes(cand, lanes)
+            cand = sorted(read)
         for i in cand:
             vid = ids[i]
-            want = requests.pop(vid, 0) if requests else 0
-            strategic = blocked = False
             lane_i = lanes[i]
-            if not want and due_l[i] and lane_i[:1] != ":":
-                dirs = sides.get(lane_i)
-                if dirs is None:        # the sides with a lane (no lane: nothing to ask, a call saved)
-                    dirs = sides[lane_i] = tuple((d, b) for d, b in ((1, _LCA_LEFT), (-1, _LCA_RIGHT))
-                                                 if self.net.neighbour(lane_i, d) is not None)
-                for direction, bit in dirs:
-                    st = get_state(vid, direction)
-                    s = st[1] if st[1] & _LCA_TRACI else st[0]
-                    if (s & bit) and (s & _LCA_REASONS) and not (s & (_LCA_LEFT + _LCA_RIGHT - bit)):
-                        if s & _LCA_BLOCKED:
-                            blocked = blocked or bool(s & _LCA_STRATEGIC)
-                            continue
-                        want = direction
-                        strategic = bool(s & _LCA_STRATEGIC)
-                        break
+            if read is not None:
+                r = read[i]
+                want, strategic, blocked = self._wish(vid, lane_i) if r is None else r
+                judged = True
+            else:
+                want = requests.pop(vid, 0) if requests else 0
+                strategic = blocked = False
+                judged = not want and due_l[i] and lane_i[:1] != ":"
+                if judged:
+                    want, strategic, blocked = self._wish(vid, lane_i)
+            if judged:
                 if want and not strategic:
                     # tactical wishes (speed gain, keep right, cooperation) must persist a moment
                     if math.isnan(since[i]):
@@ -834,6 +841,86 @@ class NLKController(_Base):
         if give_up:
             self._handback(give_up, why, t)
         return give_up
+
+    def _wish_sides(self, lane_id: str) -> tuple:
+        """((direction, SUMO's bit for it), ...) of the sides of ``lane_id`` that have a lane
+        (left first); none on a junction lane (its wishes are judged after it). Cached."""
+        dirs = self._sides.get(lane_id)
+        if dirs is None:
+            dirs = self._sides[lane_id] = () if lane_id[:1] == ":" else tuple(
+                (d, b) for d, b in ((1, _LCA_LEFT), (-1, _LCA_RIGHT)) if self.net.neighbour(lane_id, d) is not None)
+        return dirs
+
+    @staticmethod
+    def _wish_of(state: tuple, direction: int, bit: int, found: tuple) -> tuple:
+        """``found`` (want, strategic, blocked) updated by SUMO's lane-change ``state`` (the
+        pair :func:`getLaneChangeState` returns) towards ``direction`` (SUMO's ``bit`` for it):
+        a wish for that side only, for one of the reasons kept, not blocked, is a want (strategic
+        when the route needs it); a blocked strategic one marks ``blocked``."""
+        s = state[1] if state[1] & _LCA_TRACI else state[0]
+        if (s & bit) and (s & _LCA_REASONS) and not (s & (_LCA_LEFT + _LCA_RIGHT - bit)):
+            if s & _LCA_BLOCKED:
+                return found[0], found[1], found[2] or bool(s & _LCA_STRATEGIC)
+            return direction, bool(s & _LCA_STRATEGIC), found[2]
+        return found
+
+    def _wish(self, vid: str, lane_id: str) -> tuple:
+        """(want, strategic, blocked) of ego ``vid`` on ``lane_id`` from SUMO's wishes, side by
+        side (left first) until one is a want (see :meth:`_wish_of`)."""
+        found = (0, False, False)
+        for direction, bit in self._wish_sides(lane_id):
+            found = self._wish_of(self._hot.getLaneChangeState(vid, direction), direction, bit, found)
+            if found[0]:
+                break
+        return found
+
+    def _read_wishes(self, rows: list, lanes: list) -> tuple:
+        """:meth:`_wish` of the egos at ``rows`` (their lanes ``lanes[i]``), with one pass of
+        calls for those on a lane with one neighbour: ``({row: (want, strategic, blocked)}`` of
+        those with a want or a blocked strategic wish, and ``row: None`` for those with a lane
+        on both sides (judged one by one with :meth:`_wish`: a second side is asked only while
+        the first gives no want, as each call runs SUMO's lane-change model), ``[rows]`` of the
+        others whose tactical wish had begun to persist (to be forgotten)). Same answers as
+        :meth:`_wish` row by row (tested), at about half its cost per ego: every pass is a
+        C-level ``map`` and a state is judged once (:meth:`_judge`)."""
+        if not rows:
+            return {}, []
+        plan, asked = self._wish_plan, rows
+        lane_c = list(map(lanes.__getitem__, rows))
+        plans = list(map(plan.get, lane_c))
+        if None in plans:       # (a lane seen for the first time)
+            for ln in set(compress(lane_c, map(is_, plans, repeat(None)))):
+                dirs = self._wish_sides(ln)
+                plan[ln] = (dirs[0][0], 0 if dirs[0][0] > 0 else 1) if len(dirs) == 1 else ()
+            plans = list(map(plan.get, lane_c))
+        read = {}
+        if () in plans:         # two sides, none, or a junction lane: not in the pass
+            read = dict.fromkeys(i for i, p, ln in zip(rows, plans, lane_c) if p == () and len(self._wish_sides(ln)) > 1)
+            rows = list(compress(rows, plans))
+            plans = list(compress(plans, plans))
+        states = list(map(self._hot.getLaneChangeState, map(self.ids.__getitem__, rows), map(_FIRST, plans)))
+        judged = self._judged
+        codes = list(map(judged.get, states))
+        if None in codes:       # (a state seen for the first time)
+            codes = [self._judge(st) if c is None else c for st, c in zip(states, codes)]
+        found = list(map(getitem, codes, map(_SECOND, plans)))
+        read.update(compress(zip(rows, found), found))
+        since = self._intent_since
+        asked = np.asarray(asked)
+        forget = [i for i in asked[~np.isnan(since[asked])].tolist() if i not in read and lanes[i][:1] != ":"]
+        return read, forget
+
+    def _judge(self, state: tuple) -> tuple:
+        """(left, right): :meth:`_wish_of` of SUMO's lane-change ``state`` towards each side, or
+        None where it is neither a want nor a blocked strategic wish; remembered by state
+        (a few dozen states occur; the memory is bounded)."""
+        none = (0, False, False)
+        out = tuple(f if (f[0] or f[2]) else None
+                    for f in (self._wish_of(state, 1, _LCA_LEFT, none), self._wish_of(state, -1, _LCA_RIGHT, none)))
+        if len(self._judged) > 4096:
+            self._judged.clear()
+        self._judged[state] = out
+        return out
 
     def _gap_ok(self, i: int, target: str | None, t_cross_s: float, factor: float = 1.0) -> bool:
         """Whether ego i may (go on) change lanes onto ``target``; see :meth:`_gap_block`."""
@@ -925,8 +1012,8 @@ class NLKController(_Base):
 
     def _speed_of(self, vid: str) -> float:
         """Speed of a vehicle (m/s): an ego's from this step's read (no call)."""
-        x = self._spd_of.get(vid)
-        return float(x) if x is not None else float(self.api.vehicle.getSpeed(vid))
+        r = self._row.get(vid)
+        return float(self._spd_l[r]) if r is not None else float(self.api.vehicle.getSpeed(vid))
 
     def _vinfo(self, vid: str) -> tuple:
         """(length, minGap, decel) of a vehicle, cached until it arrives (each is a round trip
@@ -1081,19 +1168,23 @@ class NLKController(_Base):
                 self._cooldown[done] = t + np.where(self._urgent[done], 0.5, 2.0)
         # a front more than a lane width (at least 3 m) from its lane's centre has left the lane
         # (a turn or kink sharper than the driver can take at SUMO's speed): SUMO takes over
-        width = kernel.frame(lines, self._sline[idx], s_f)[4]
-        lim = np.minimum(np.maximum(width, LEFT_LANE_MIN_M), 10.0)
-        ok = np.isfinite(d_f) & (np.abs(d_f) < lim)
-        if not ok.all():
-            bad = np.flatnonzero(~ok)
-            why = ["model lateral offset not finite" if not np.isfinite(d_f[k]) else
-                   f"left its lane ({d_f[k]:+.1f} m from the centre of a {width[k]:.1f} m lane)" for k in bad]
+        sl = self._sline if every else self._sline[idx]
+        bad = kernel.off_lane(lines, sl, s_f, d_f, LEFT_LANE_MIN_M, 10.0)
+        if bad.size:
+            sb = s_f[bad]
+            fin = np.isfinite(sb) & np.isfinite(d_f[bad])
+            width = kernel.frame(lines, sl[bad], np.where(fin, sb, 0.0))[4]
+            why = [f"left its lane ({d_f[k]:+.1f} m from the centre of a {w:.1f} m lane)" if f else
+                   "model lateral offset not finite" for k, w, f in zip(bad.tolist(), width.tolist(), fin.tolist())]
             self._handback(list(idx[bad]), why, t)
             return
         # on junction lanes with foes the body is kept inside the lane (SUMO's conflict model)
         slane = self._slane
-        on_junction = (list(compress(range(len(slane)), map(_IS_JUNCTION, slane))) if every else
-                       [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"])
+        if every:       # (one search of the joined ids: ten times cheaper than a test of each)
+            on_junction = (list(compress(range(len(slane)), map(_IS_JUNCTION, slane)))
+                           if "\0:" in "\0" + "\0".join(slane) else [])
+        else:
+            on_junction = [k for k, i in enumerate(idx.tolist()) if slane[i][:1] == ":"]
         if on_junction:
             net, vps = self.net, self.fleet.vehicle_params
             for k in on_junction:
@@ -1241,14 +1332,15 @@ class NLKController(_Base):
                     V.setLaneChangeMode(vid, mode)
             except Exception:
                 pass
-        keep = np.setdiff1d(np.arange(self._n), idx)
+        keep = _rows_kept(self._n, idx)
         self.fleet.remove(idx)
-        self.ids = [self.ids[i] for i in keep]
-        self._chain = [self._chain[i] for i in keep]
-        self._schain = [self._schain[i] for i in keep]
-        self._slane = [self._slane[i] for i in keep]
-        for name in _PER_EGO:
-            setattr(self, name, getattr(self, name)[keep].copy())
+        rows = keep.tolist()
+        self.ids = [self.ids[i] for i in rows]
+        self._chain = [self._chain[i] for i in rows]
+        self._schain = [self._schain[i] for i in rows]
+        self._slane = [self._slane[i] for i in rows]
+        for name in _PER_EGO:       # (indexing with an index array copies)
+            setattr(self, name, getattr(self, name)[keep])
         self._n = len(self.ids)
 
     def _retake(self, t, new_ids, new_prof) -> None:
