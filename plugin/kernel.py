@@ -131,26 +131,39 @@ def _window_search(G, off, cnt, length, ds, line, x, y, s_hint, window_m):
     return G[gj, _S] + tj * (G[gj + 1, _S] - G[gj, _S])
 
 
+# Hot functions called per vehicle are leaves: they call no compiled function that takes
+# arrays (numba then counts references to every array argument on each call, ~10 ns an
+# array even when the call sits in a branch never taken). The slow path of the tracking
+# projection is therefore called from the loops themselves, which own the arrays.
 @njit(cache=True)
-def _project_tracked(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s0):
-    """RoadLines.project(..., hint_is_close=True) for one point: (s, d)."""
+def _project_near(G, off, n2, length, inv_ds, line, x, y, s0):
+    """The first step of RoadLines.project(..., hint_is_close=True) for one point:
+    ``(s, d, along)``; ``along`` (m) beyond ``TRACK_TOLERANCE_M`` calls for
+    :func:`_project_search`."""
     px, py, h, k, _ = _frame(G, off, n2, length, inv_ds, line, s0)
     c, sn = math.cos(h), math.sin(h)
     rx, ry = x - px, y - py
     d = ry * c - rx * sn
     along = rx * c + ry * sn
     s = s0 + along / max(1.0 - k * d, 0.2)
-    if abs(along) > TRACK_TOLERANCE_M:
-        s = _window_search(G, off, cnt, length, ds, line, x, y, s0, 8.0)
-        for it in range(3):
-            px, py, h, k, _ = _frame(G, off, n2, length, inv_ds, line, s)
-            c, sn = math.cos(h), math.sin(h)
-            rx, ry = x - px, y - py
-            d = ry * c - rx * sn
-            if it == 2:
-                break
-            along = rx * c + ry * sn
-            s = s + along / max(1.0 - k * d, 0.2)
+    return s, d, along
+
+
+@njit(cache=True)
+def _project_search(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s0):
+    """RoadLines.project's search for a hint further than ``TRACK_TOLERANCE_M``: the window
+    search around ``s0`` and three Newton steps, ``(s, d)``."""
+    s = _window_search(G, off, cnt, length, ds, line, x, y, s0, 8.0)
+    d = 0.0
+    for it in range(3):
+        px, py, h, k, _ = _frame(G, off, n2, length, inv_ds, line, s)
+        c, sn = math.cos(h), math.sin(h)
+        rx, ry = x - px, y - py
+        d = ry * c - rx * sn
+        if it == 2:
+            break
+        along = rx * c + ry * sn
+        s = s + along / max(1.0 - k * d, 0.2)
     return s, d
 
 
@@ -180,11 +193,11 @@ def _sample(base, last, s, dmin, dmax, U, j, inv_ds):
 
 @njit(cache=True)
 def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
-                  line, x, y, yaw, s_hint, Dn, Tp, ang, gs, scratch):
-    """perception.perceive for vehicle i; writes row i of ``ang`` (columns ANGLE_FIELDS).
-    ``gs`` (int, 3) and ``scratch`` (4, 3) are work space."""
+                  line, x, y, yaw, s, d, Dn, Tp, ang, gs, scratch):
+    """perception.perceive for vehicle i at its projection (``s``, ``d``) on its line
+    (:func:`_project_near`, :func:`_project_search`); writes row i of ``ang`` (columns ANGLE_FIELDS). ``gs`` (int,
+    3) and ``scratch`` (4, 3) are work space. A leaf (see :func:`_project_near`)."""
     ln = line[i]
-    s, d = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, ln, x, y, s_hint)
     dmin = TANGENT_MIN_DISTANCE_M
     dmax = max(TANGENT_MAX_PREVIEW_S * v, dmin + 10.0)
     dvp = max(Tp * v, dmin)
@@ -239,10 +252,10 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
         ddx, ddy = scratch[2, m] - x, scratch[3, m] - y
         scratch[0, m] = ddx * cyaw + ddy * syaw
         scratch[1, m] = ddy * cyaw - ddx * syaw
-    fw, lf, exs, eys = scratch[0], scratch[1], scratch[2], scratch[3]
-    b0 = math.atan2(lf[0], fw[0])
-    b1 = math.atan2(lf[1], fw[1])
-    b2 = math.atan2(lf[2], fw[2])
+    # (scratch's rows read by index: a row view per name costs reference counting)
+    b0 = math.atan2(scratch[1, 0], scratch[0, 0])
+    b1 = math.atan2(scratch[1, 1], scratch[0, 1])
+    b2 = math.atan2(scratch[1, 2], scratch[0, 2])
     tang0 = math.sin(G[gs[0], _H] - yaw - b0)
     tang1 = math.sin(G[gs[1], _H] - yaw - b1)
     tang2 = math.sin(G[gs[2], _H] - yaw - b2)
@@ -259,14 +272,15 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
     u = min(max(u, 0.0), 1.0)
     da, db = G[gs[a], _S] - s, G[gs[a + 1], _S] - s
     t_dist = da + u * (db - da)
-    ax_, ay_, bx_, by_ = exs[a] - x, eys[a] - y, exs[a + 1] - x, eys[a + 1] - y
+    exa, eya, exb, eyb = scratch[2, a], scratch[3, a], scratch[2, a + 1], scratch[3, a + 1]
+    ax_, ay_, bx_, by_ = exa - x, eya - y, exb - x, eyb - y
     ra = math.sqrt(ax_ * ax_ + ay_ * ay_)
     rb = math.sqrt(bx_ * bx_ + by_ * by_)
     t_range = ra + u * (rb - ra)
     t_s = s + t_dist
     k_t = G[gs[1], _K]
-    t_x = exs[a] + u * (exs[a + 1] - exs[a])
-    t_y = eys[a] + u * (eys[a + 1] - eys[a])
+    t_x = exa + u * (exb - exa)
+    t_y = eya + u * (eyb - eya)
     if side != 0:
         uu = min(max((abs(kmean) - STRAIGHT_CURVATURE) / CURVATURE_FADE, 0.0), 1.0)
         wt = uu * uu * (3.0 - 2.0 * uu)
@@ -281,12 +295,25 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
     ak = abs(k_t)
     far_lin_t = side * t_range * ak / (1.0 - side * d * ak) - dpsi
     far_lin = wt * far_lin_t + (1.0 - wt) * far_lin_v
-    row = ang[i]
-    row[0], row[1], row[2], row[3] = s, d, dpsi, kap
-    row[4], row[5], row[6], row[7] = near, far, near_lin, far_lin
-    row[8], row[9], row[10], row[11] = far_dist, wt, side, far_s
-    row[12], row[13], row[14], row[15] = qx1, qy1, fx, fy
-    row[16], row[17], row[18] = qx0, qy0, h
+    ang[i, 0], ang[i, 1], ang[i, 2], ang[i, 3] = s, d, dpsi, kap
+    ang[i, 4], ang[i, 5], ang[i, 6], ang[i, 7] = near, far, near_lin, far_lin
+    ang[i, 8], ang[i, 9], ang[i, 10], ang[i, 11] = far_dist, wt, side, far_s
+    ang[i, 12], ang[i, 13], ang[i, 14], ang[i, 15] = qx1, qy1, fx, fy
+    ang[i, 16], ang[i, 17], ang[i, 18] = qx0, qy0, h
+
+
+@njit(cache=True)
+def _phases(step_count, every):
+    """``step_count % every`` (ints, shape (N,)), one division per run of equal ``every``
+    (the vehicles share a few perception rates; a division costs more than a driver step)."""
+    out = np.empty(every.shape[0], np.int64)
+    last, phase = -1, 0
+    for i in range(every.shape[0]):
+        if every[i] != last:
+            last = every[i]
+            phase = step_count % last
+        out[i] = phase
+    return out
 
 
 @njit(cache=True)
@@ -430,6 +457,9 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
     if not perceive_now and nsub > 0:
         touched = _touch(G, E, off, cnt, length, inv_ds, cap, line, v, s_m, nsub, dt, near_distance, far_preview,
                          ang, p_off, p_cnt, path_lead, ff_time, path_grid, path_kappa, path_lower, path_upper)
+    head_slot = head % blen
+    exact_first = step_count % COURSE_EXACT_EVERY
+    phases = _phases(step_count, perception_every)
     for r in prange(m):
         i = rows[r] if perceive_now else np.int64(r)
         if not perceive_now and not ok[i] and not _finite_one(i, x_m, y_m, yaw_rad, beta_rad, yaw_rate, delta_f,
@@ -442,14 +472,18 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
         if vk != v_cached[i]:       # the exact ZOH of the lateral model at this speed
             zoh_one(i, mass, inertia, lf_m, lr_m, cf, cr, vk, dt, Ad, Bd)
             v_cached[i] = vk
-        # the step counters of the loop, kept as wrapping counters (an integer modulo in the
-        # loop costs more than the rest of a driver step): the perception phase, the delay
-        # line's write and read slots and the course's exact-recompute phase
+        # the step counters of the loop, kept as wrapping counters (an integer modulo costs
+        # more than the rest of a driver step): the perception phase, the delay line's write
+        # and read slots and the course's exact-recompute phase
         pe = perception_every[i]
-        phase = step_count % pe
-        hk = head % blen
-        dk = (hk - delay_steps[i]) % blen
-        exact = step_count % COURSE_EXACT_EVERY
+        phase = phases[i]
+        hk = head_slot
+        dk = hk - delay_steps[i]
+        if dk < 0:
+            dk += blen
+        if not 0 <= dk < blen:      # (a delay longer than the line: as the modulo would)
+            dk = (hk - delay_steps[i]) % blen
+        exact = exact_first
         # the vehicle's state and parameters in locals for its steps, its state written back
         # after them: the compiler cannot tell the arrays apart, so every store to one would
         # make it load all the others again (the same operations in the same order as on the
@@ -470,7 +504,11 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
         for k in range(nsub):
             # perception, at its own rate
             if perceive_now or phase == 0:
-                _perceive_one(i, vi, G, E, off, cnt, n2, length, inv_ds, ds, cap, U, line, x, y, yaw, s_cur,
+                ln = line[i]
+                sp, dp, along = _project_near(G, off, n2, length, inv_ds, ln, x, y, s_cur)
+                if abs(along) > TRACK_TOLERANCE_M:
+                    sp, dp = _project_search(G, off, cnt, n2, length, inv_ds, ds, ln, x, y, s_cur)
+                _perceive_one(i, vi, G, E, off, cnt, n2, length, inv_ds, ds, cap, U, line, x, y, yaw, sp, dp,
                               near_distance[i], far_preview[i], ang, gs, scratch)
                 a = ang[i]
                 s, d = a[0], a[1]
@@ -586,18 +624,20 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
     return touched
 
 
+# (the tests below are combined with ``&``, not ``and``: numba compiles a short-circuit chain
+# in a function of arrays about twenty times slower, ~70 ns a vehicle; the results are equal)
 @njit(cache=True, inline="always")
 def _finite_one(i, x, y, yaw, beta, r, delta, other):
     """Whether vehicle i's pose, motion, steering and ``other[i]`` (d or s) are all finite."""
-    return (math.isfinite(x[i]) and math.isfinite(y[i]) and math.isfinite(yaw[i]) and math.isfinite(beta[i])
-            and math.isfinite(r[i]) and math.isfinite(delta[i]) and math.isfinite(other[i]))
+    return (math.isfinite(x[i]) & math.isfinite(y[i]) & math.isfinite(yaw[i]) & math.isfinite(beta[i])
+            & math.isfinite(r[i]) & math.isfinite(delta[i]) & math.isfinite(other[i]))
 
 
 @njit(cache=True, inline="always")
 def _healthy_one(i, x, y, yaw, beta, r, delta, d):
     """Whether vehicle i's state is finite and sane (Fleet.healthy)."""
-    return (_finite_one(i, x, y, yaw, beta, r, delta, d) and abs(beta[i]) < SANE_BETA_RAD
-            and abs(r[i]) < SANE_YAW_RATE_RADPS)
+    return (_finite_one(i, x, y, yaw, beta, r, delta, d) & (abs(beta[i]) < SANE_BETA_RAD)
+            & (abs(r[i]) < SANE_YAW_RATE_RADPS))
 
 
 def _twin(fn, name):
@@ -620,7 +660,7 @@ def healthy(x, y, yaw, beta, r, delta, d, out, still=False):
     ``still``: and ``out[i]`` was True)."""
     for i in range(x.shape[0]):
         was = out[i] if still else True
-        out[i] = was and _healthy_one(i, x, y, yaw, beta, r, delta, d)
+        out[i] = was & _healthy_one(i, x, y, yaw, beta, r, delta, d)
 
 
 @njit(cache=True)
@@ -632,7 +672,10 @@ def _frame_many(G, off, n2, length, inv_ds, line, s, out):
 @njit(cache=True)
 def _track_many(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s_hint, out):
     for i in range(x.shape[0]):
-        out[0, i], out[1, i] = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, line[i], x[i], y[i], s_hint[i])
+        s, d, along = _project_near(G, off, n2, length, inv_ds, line[i], x[i], y[i], s_hint[i])
+        if abs(along) > TRACK_TOLERANCE_M:
+            s, d = _project_search(G, off, cnt, n2, length, inv_ds, ds, line[i], x[i], y[i], s_hint[i])
+        out[0, i], out[1, i] = s, d
 
 
 @njit(cache=True)
@@ -645,7 +688,9 @@ def _reanchor(G, off, cnt, n2, length, inv_ds, ds, sline, s_sumo, front_to_cg, l
         if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(s_sumo[i]) and math.isfinite(s_m[i])):
             shift[i] = d_front[i] = np.nan      # (a lookup at NaN would read out of range)
             continue
-        s_f, d = _project_tracked(G, off, cnt, n2, length, inv_ds, ds, sline[i], fx, fy, s_sumo[i])
+        s_f, d, along = _project_near(G, off, n2, length, inv_ds, sline[i], fx, fy, s_sumo[i])
+        if abs(along) > TRACK_TOLERANCE_M:
+            s_f, d = _project_search(G, off, cnt, n2, length, inv_ds, ds, sline[i], fx, fy, s_sumo[i])
         sh = s_sumo[i] - s_f
         shift[i], d_front[i] = sh, d
         if not (math.isfinite(sh) and abs(sh) <= max_shift):
