@@ -292,7 +292,12 @@ class Fleet:
         idx = np.atleast_1d(np.asarray(idx, int))
         self.line[idx] = np.asarray(new_line_ids, int)
         x, y = self.vehicle.x_m[idx], self.vehicle.y_m[idx]
-        s, d = self.lines.project(self.line[idx], x, y, s_hint=s_hint, window_m=HINT_WINDOW_M)
+        if s_hint is not None and self.kernel == "compiled":
+            from . import kernel
+
+            s, d = kernel.project_hinted(self.lines, self.line[idx], x, y, s_hint, HINT_WINDOW_M)
+        else:
+            s, d = self.lines.project(self.line[idx], x, y, s_hint=s_hint, window_m=HINT_WINDOW_M)
         self.s_m[idx], self.d_m[idx] = s, d
         self._assign_paths(idx)
         # the offset to remove, as a function of distance along the new line (so the

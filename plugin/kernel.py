@@ -150,10 +150,11 @@ def _project_near(G, off, n2, length, inv_ds, line, x, y, s0):
 
 
 @njit(cache=True)
-def _project_search(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s0):
-    """RoadLines.project's search for a hint further than ``TRACK_TOLERANCE_M``: the window
-    search around ``s0`` and three Newton steps, ``(s, d)``."""
-    s = _window_search(G, off, cnt, length, ds, line, x, y, s0, 8.0)
+def _project_search(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s0, window_m=8.0):
+    """RoadLines.project with a hint that may be far (for the tracking projection, further
+    than ``TRACK_TOLERANCE_M``): the search within ``window_m`` of ``s0`` and two Newton
+    steps, ``(s, d)``."""
+    s = _window_search(G, off, cnt, length, ds, line, x, y, s0, window_m)
     d = 0.0
     for it in range(3):
         px, py, h, k, _ = _frame(G, off, n2, length, inv_ds, line, s)
@@ -799,6 +800,24 @@ def frame(lines, line, s):
     _frame_many(lines.grid_table, lines.offset, lines._n2, lines.length, lines._inv_ds, _as(line, n, np.int64),
                 _as(s, n, float), out)
     return out[0], out[1], out[2], out[3], out[4]
+
+
+@njit(cache=True)
+def _hinted_many(G, off, cnt, n2, length, inv_ds, ds, line, x, y, s_hint, window_m, out):
+    for i in range(x.shape[0]):
+        out[0, i], out[1, i] = _project_search(G, off, cnt, n2, length, inv_ds, ds, line[i], x[i], y[i], s_hint[i],
+                                               window_m)
+
+
+def project_hinted(lines, line, x, y, s_hint, window_m):
+    """``lines.project(line, x, y, s_hint, window_m)`` (s, d) for 1-D arrays, compiled: the
+    nearest point within ``window_m`` (m) of each hint, refined by two Newton steps."""
+    n = np.shape(x)[0]
+    out = np.empty((2, n))
+    _hinted_many(lines.grid_table, lines.offset, lines.count, lines._n2, lines.length, lines._inv_ds,
+                 lines.spacing_m, _as(line, n, np.int64), _as(x, n, float), _as(y, n, float), _as(s_hint, n, float),
+                 float(window_m), out)
+    return out[0], out[1]
 
 
 def track(lines, line, x, y, s_hint):

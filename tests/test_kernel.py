@@ -387,3 +387,25 @@ def test_off_lane_finds_the_fronts_beyond_the_clipped_width():
         want = np.flatnonzero(~(np.isfinite(d) & np.isfinite(s) & (np.abs(d) < lim)))
         np.testing.assert_array_equal(kernel.off_lane(lines, line, s, d, lo, hi), want)
         assert {3, 7, 11} <= set(want.tolist()) and 3 < want.size < n
+
+
+def test_hinted_projection_compiled_equals_numpy():
+    """kernel.project_hinted against RoadLines.project with a hint and a window: the same
+    nearest point and Newton steps, for hints up to the window away, on both lines, beside
+    the line and beyond its ends."""
+    from nlk.plugin import kernel
+
+    lines, a, b = _two_lane_road()
+    rng = np.random.default_rng(4)
+    n = 60
+    line = np.where(rng.random(n) < 0.5, a, b)
+    s_true = rng.uniform(-20.0, 920.0, n)
+    x, y = lines.point_at(line, np.clip(s_true, 0.0, 900.0), rng.uniform(-3.0, 3.0, n))
+    hint = s_true + rng.uniform(-40.0, 40.0, n)
+    s_np, d_np = lines.project(line, x, y, s_hint=hint, window_m=50.0)
+    s_k, d_k = kernel.project_hinted(lines, line, x, y, hint, 50.0)
+    assert_allclose(s_k, s_np, rtol=0, atol=1e-9)
+    assert_allclose(d_k, d_np, rtol=0, atol=1e-9)
+    inside = (s_true > 5.0) & (s_true < 500.0)      # (the points were found, before the S-bend)
+    assert_allclose(s_np[inside], s_true[inside], rtol=0, atol=0.02)
+    assert inside.sum() > 20 and (s_true < 0.0).sum() >= 1
