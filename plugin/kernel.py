@@ -384,8 +384,9 @@ def zoh_one(i, mass, inertia, lf, lr, cf, cr, v, dt, Ad, Bd):
 
 @njit(cache=True)
 def _touch(G, E, off, cnt, length, inv_ds, cap, line, v, s_m, nsub, dt, near_distance, far_preview, ang,
-           p_off, p_cnt, path_lead, ff_time, path_grid, path_kappa, path_lower, path_upper):
-    """Read (and sum) the road table rows the next ``nsub`` steps of every vehicle will read.
+           p_off, p_cnt, path_lead, ff_time, path_grid, path_kappa, path_lower, path_upper, every, phases):
+    """Read (and sum) the road table rows the next ``nsub`` steps of every vehicle will read
+    (the frames' rows only at the steps that perceive, ``(every - phases) % every`` onwards).
 
     Nothing is computed from them: this pass only brings those rows into the cache before
     the closed loop needs them. The loads here are independent of each other, so the core
@@ -405,11 +406,22 @@ def _touch(G, E, off, cnt, length, inv_ds, cap, line, v, s_m, nsub, dt, near_dis
         dmin = TANGENT_MIN_DISTANCE_M
         dmax = max(TANGENT_MAX_PREVIEW_S * vi, dmin + 10.0)
         dvp = max(far_preview[i] * vi, dmin)
-        for o in (0.0, near_distance[i], dvp, dmin, dmax, ang[i, 11] - s0 - 2.0):
-            r0 = min(max(int((s0 + o - 1.0) * inv_ds), 0), last)
-            r1 = min(max(int((s0 + o + adv) * inv_ds) + 1, 0), last)
-            for r in range(r0, r1 + 1):
+        # the frames: at the steps that perceive, the rows of the projection, the near and far
+        # points and the tangent-point search's ends (a row is 1.5 cache lines: its first and
+        # last column)
+        pe = every[i]
+        k = (pe - phases[i]) % pe
+        while k < nsub:
+            sk = s0 + vi * dt * k
+            for o in (0.0, near_distance[i], dvp, dmin, dmax):
+                r = min(max(int((sk + o) * inv_ds), 0), last)
                 acc += G[base + r, 0] + G[base + r, 11]
+            k += pe
+        # the rows around the last tangent point (its search reads their headings)
+        r0 = min(max(int((ang[i, 11] - 2.0) * inv_ds), 0), last)
+        r1 = min(max(int((ang[i, 11] + adv) * inv_ds) + 1, 0), last)
+        for r in range(r0, r1 + 1):
+            acc += G[base + r, 0] + G[base + r, 11]
         side = ang[i, 10]
         block = (2 if side > 0.0 else 1 if side == 0.0 else 0) * cap     # (NaN: a block in range)
         r0 = min(max(int((s0 + dmin - 1.0) * inv_ds), 0), last)
@@ -455,12 +467,13 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
     touched = 0.0
     if not perceive_now:
         healthy(x_m, y_m, yaw_rad, beta_rad, yaw_rate, delta_f, d_m, ok, False)
+    phases = _phases(step_count, perception_every)
     if not perceive_now and nsub > 0:
         touched = _touch(G, E, off, cnt, length, inv_ds, cap, line, v, s_m, nsub, dt, near_distance, far_preview,
-                         ang, p_off, p_cnt, path_lead, ff_time, path_grid, path_kappa, path_lower, path_upper)
+                         ang, p_off, p_cnt, path_lead, ff_time, path_grid, path_kappa, path_lower, path_upper,
+                         perception_every, phases)
     head_slot = head % blen
     exact_first = step_count % COURSE_EXACT_EVERY
-    phases = _phases(step_count, perception_every)
     for r in prange(m):
         i = rows[r] if perceive_now else np.int64(r)
         if not perceive_now and not ok[i] and not _finite_one(i, x_m, y_m, yaw_rad, beta_rad, yaw_rate, delta_f,
