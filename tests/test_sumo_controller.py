@@ -325,3 +325,24 @@ def test_wishes_read_in_one_pass_answer_as_one_by_one():
     assert c._read_wishes(rows, lanes) == (read, forget)       # again, from the judgements kept
     assert len(wants) > 20 and len(forget) > 10 and any(f[0] for f in expect.values())
     assert any(f[2] and not f[0] for f in expect.values())
+
+
+def test_crossing_egos_are_the_changing_ones_before_their_crossing():
+    """``_crossing_egos`` (kept while a phase judges gaps) lists exactly the egos that are
+    changing lanes and have not crossed the lane line yet, with the lane they are heading
+    for, as the gap check's own filter did ego by ego."""
+    import types
+
+    n = 12
+    c = NLKController.__new__(NLKController)
+    c.ids = [f"e{k}" for k in range(n)]
+    c._slane = [f"edge{k % 3}_{k % 2}" for k in range(n)]
+    c._lc_dir = np.array([1 if k % 2 == 0 else -1 for k in range(n)])
+    c._changing = np.array([k % 3 != 0 for k in range(n)])
+    chains = [object() for _ in range(n)]
+    c._chain = list(chains)
+    c._schain = [chains[k] if k % 4 == 0 else object() for k in range(n)]      # crossed where shared
+    c.net = types.SimpleNamespace(neighbour=lambda lane, d: f"{lane}>{d}" if lane.endswith("_0") == (d > 0) else None)
+    got = c._crossing_egos()
+    # changing: k % 3 != 0; crossed: k % 4 == 0; heading left from lane _0, right from _1
+    assert got == [(k, f"e{k}", f"edge{k % 3}_{k % 2}>{1 if k % 2 == 0 else -1}") for k in (1, 2, 5, 7, 10, 11)]

@@ -220,6 +220,7 @@ class NLKController(_Base):
         self._intent_rate = 1.0
         self._persist_s = 0.3
         self._sides: dict = {}
+        self._movers: list | None = None    # see _crossing_egos
         self._wish_plan: dict = {}      # lane -> (direction, 0 left / 1 right) of its one neighbour, or ()
         self._judged: dict = {}         # SUMO lane-change state -> (left, right), see _judge
         self.stop_speed = float(stop_speed_mps)
@@ -732,6 +733,7 @@ class NLKController(_Base):
         """
         V = self.api.vehicle
         fleet = self.fleet
+        self._movers = None
         start_idx, start_chain, start_dur, give_up, why = [], [], [], [], []
         # SUMO's lane-change wishes are read at about intent_hz per vehicle (staggered), as a
         # person glances at the mirrors: reading them every step costs two calls per vehicle
@@ -963,9 +965,10 @@ class NLKController(_Base):
             # egos steering onto the same lane from its other side (or from ours) are counted
             # as if there already (a neighbour lane is on the same edge, so ``== target`` also
             # checks the edge)
-            slane, ldir, sch, chn, nb = self._slane, self._lc_dir, self._schain, self._chain, net.neighbour
-            crossing = [(self.ids[k], lane_pos(self.ids[k])) for k in self._changing.nonzero()[0].tolist()
-                        if k != i and sch[k] is not chn[k] and nb(slane[k], int(ldir[k])) == target]
+            movers = self._movers
+            if movers is None:
+                movers = self._movers = self._crossing_egos()
+            crossing = [(vid_k, lane_pos(vid_k)) for k, vid_k, to in movers if to == target and k != i]
             if crossing:
                 groups.append((crossing, 0.0))
             # the gap ahead and the gap behind: the nearest (position, id) ahead and behind
@@ -993,6 +996,15 @@ class NLKController(_Base):
         except Exception:   # a vehicle left between the calls: judge again next time
             return "follower"
         return ""
+
+    def _crossing_egos(self) -> list:
+        """[(row, id, target lane)] of the egos changing lanes that have not crossed the lane
+        line yet (for :meth:`_gap_block`). Kept in ``_movers`` while a phase of the step
+        judges gaps (the lane-change starts, the watch, the crossings), each of which judges
+        all its gaps before it changes any lane change; cleared when each phase begins."""
+        slane, ldir, sch, chn, nb, ids = self._slane, self._lc_dir, self._schain, self._chain, self.net.neighbour, self.ids
+        return [(k, ids[k], nb(slane[k], int(ldir[k]))) for k in self._changing.nonzero()[0].tolist()
+                if sch[k] is not chn[k]]
 
     def _too_short(self, rear, x_rear, v_rear, front, x_front, v_front, t_cross_s, factor) -> bool:
         """Whether the gap of ``rear`` behind ``front`` now or ``t_cross_s`` from now (at constant
@@ -1030,6 +1042,7 @@ class NLKController(_Base):
 
     def _watch_lane_changes(self, t: float) -> None:
         """Abort running lane changes whose gap closes before the front crosses the lane line."""
+        self._movers = None
         pending = [i for i in self._changing.nonzero()[0].tolist() if self._schain[i] is not self._chain[i]]
         if not pending:
             return
@@ -1138,7 +1151,9 @@ class NLKController(_Base):
                 cross = np.flatnonzero(np.abs(dt_) < np.abs(d_f[kk])).tolist()
                 # the gaps once more, for all before any moveTo (a moved vehicle is not in a
                 # consistent state for its neighbours' queries until the next SUMO step)
+                self._movers = None
                 ok = [self._gap_ok(int(ii[m]), self._target(int(ii[m])), 0.0, _GO_GAP_FACTOR) for m in cross]
+                self._movers = None
                 if not all(ok):
                     self._abort_lane_changes([int(ii[m]) for m, g in zip(cross, ok) if not g], t)
                 for m in [m for m, g in zip(cross, ok) if g]:
