@@ -70,7 +70,9 @@ class Chain:
         return j
 
     def lane_at(self, s: float) -> int:
-        return int(np.clip(np.searchsorted(self.starts, s, side="right") - 1, 0, len(self.lanes) - 1))
+        """Index of the lane at arc length ``s`` (m) of the line (the first or last beyond the ends)."""
+        j = int(np.searchsorted(self.starts, s, side="right")) - 1     # (np.clip of a scalar costs some 6 us)
+        return min(max(j, 0), len(self.lanes) - 1)
 
 
 class LaneNetwork:
