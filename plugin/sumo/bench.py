@@ -8,9 +8,10 @@ closed before the next starts). Figures: wall time per SUMO step, the ratio NLK 
 the cost per vehicle and step (µs), split into SUMO, the adapter (Python loops over SUMO
 getters and setters, chains) and the model core (``Fleet.step``). Then the same through
 TraCI (socket, a ``sumo`` process), and libsumo at 0.1 s with ``NLK_THREADS`` set to the
-number of cores. Each case runs SUMO alone and with NLK three times, alternated, and reports
-the median ratio (the machine's load drifts). Prints figures, no pass/fail; the floors
-(issue 3) are for libsumo: ratio <= 1.5 at 0.1 s steps, <= 2.0 at 0.01 s.
+number of cores. Each case runs SUMO alone and with NLK ``REPEATS`` times, alternated, and
+reports the median ratio (the machine's load drifts) and, beside it, the ratio of the fastest
+runs. Prints figures, no pass/fail; the floors (issue 3) are for libsumo: ratio <= 1.5 at
+0.1 s steps, <= 2.0 at 0.01 s.
 """
 
 from __future__ import annotations
@@ -22,6 +23,9 @@ from .scenario import sumo_binary
 
 PROFILES = ("balanced", "cautious", "aggressive")
 FLOORS = {0.1: 1.5, 0.01: 2.0}
+#: Alternated pairs per case (the median is the figure): single pairs on the 2-core project
+#: machine spread over 1.37-1.71 within minutes at 0.1 s steps.
+REPEATS = 5
 
 
 def _add_demand(api, n: int) -> None:
@@ -124,9 +128,13 @@ def _pair(api_name, n, step_s, sim_s, out, repeats: int = 1, note: str = "") -> 
     med = sorted(range(len(pairs)), key=lambda k: ratios[k])[len(pairs) // 2]
     base, run = pairs[med]
     ratio = ratios[med]
+    # (under additive interference from the machine, the fastest run of each is the best
+    # estimate of its own cost: printed beside the median, not instead of it)
+    fastest = min(r["wall_s"] for _, r in pairs) / min(b["wall_s"] for b, _ in pairs)
     vs = max(run["vehicle_steps"], 1)
     plug_us = (run["wall_s"] - base["wall_s"]) / vs * 1e6
     res = {"api": api_name, "n": n, "step_s": step_s, "sim_s": sim_s, "ratio": ratio, "ratios": ratios,
+           "ratio_of_fastest": fastest,
            "sumo_us_per_vehicle_step": base["us_per_vehicle_step"],
            "nlk_us_per_vehicle_step": run["us_per_vehicle_step"],
            "plugin_us_per_vehicle_step": plug_us,
@@ -136,7 +144,8 @@ def _pair(api_name, n, step_s, sim_s, out, repeats: int = 1, note: str = "") -> 
            "ms_per_step_nlk": run["wall_s"] / run["steps"] * 1e3,
            "egos": run["egos"], "handbacks": run["handbacks"]}
     floor = FLOORS.get(step_s) if api_name == "libsumo" and not note else None
-    spread = (f" (median of {len(ratios)}: {min(ratios):.2f}-{max(ratios):.2f})" if len(ratios) > 1 else "")
+    spread = (f" (median of {len(ratios)}: {min(ratios):.2f}-{max(ratios):.2f}; fastest runs {fastest:.2f})"
+              if len(ratios) > 1 else "")
     out(f"  {api_name:7s} step {step_s:<4g} s, {n} vehicles, {sim_s:g} s simulated{note}: "
         f"SUMO {res['ms_per_step_sumo']:7.2f} ms/step, NLK {res['ms_per_step_nlk']:7.2f} ms/step, "
         f"ratio {ratio:5.2f}{spread}" + (f" (floor <= {floor:g})" if floor else ""))
@@ -156,7 +165,7 @@ def run(quick: bool = False, out=print) -> dict:
         "(same seed and demand)")
     results = {}
     for api_name, step, sim in cases:
-        results[f"{api_name}@{step:g}"] = _pair(api_name, n, step, sim, out, repeats=1 if quick else 3)
+        results[f"{api_name}@{step:g}"] = _pair(api_name, n, step, sim, out, repeats=1 if quick else REPEATS)
     if not quick:
         # the opt-in: the model core on all cores (numba's threads; see nlk.plugin.kernel)
         import numba
@@ -165,7 +174,7 @@ def run(quick: bool = False, out=print) -> dict:
             before = os.environ.get("NLK_THREADS")
             os.environ["NLK_THREADS"] = str(cores)
             try:
-                results[f"libsumo@0.1,threads={cores}"] = _pair("libsumo", n, 0.1, 60.0, out, repeats=3,
+                results[f"libsumo@0.1,threads={cores}"] = _pair("libsumo", n, 0.1, 60.0, out, repeats=REPEATS,
                                                                note=f", NLK_THREADS={cores}")
             finally:
                 if before is None:
