@@ -880,11 +880,11 @@ class NLKController(_Base):
         """:meth:`_wish` of the egos at ``rows`` (their lanes ``lanes[i]``), with one pass of
         calls for those on a lane with one neighbour: ``({row: (want, strategic, blocked)}`` of
         those with a want or a blocked strategic wish, and ``row: None`` for those with a lane
-        on both sides (judged one by one with :meth:`_wish`: a second side is asked only while
-        the first gives no want, as each call runs SUMO's lane-change model), ``[rows]`` of the
-        others whose tactical wish had begun to persist (to be forgotten)). Same answers as
-        :meth:`_wish` row by row (tested), at about half its cost per ego: every pass is a
-        C-level ``map`` and a state is judged once (:meth:`_judge`)."""
+        on both sides (left to :meth:`_wish`, which asks the second side only while the first
+        gives no want: the calls SUMO answers stay those of the ego-by-ego reading), ``[rows]``
+        of the others whose tactical wish had begun to persist (to be forgotten)). Same answers
+        as :meth:`_wish` row by row (tested); every pass is a C-level ``map`` and each distinct
+        state is judged once (:meth:`_judge`)."""
         if not rows:
             return {}, []
         plan, asked = self._wish_plan, rows
