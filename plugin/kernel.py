@@ -7,7 +7,8 @@ module runs the same arithmetic as one compiled loop per vehicle (numba), ``nsub
 a time, operation by operation in the order of the numpy code, so both give the same
 numbers to rounding (cross-checked in ``tests/test_kernel.py`` to 1e-9 after hundreds of
 steps). Where the loop computes a quantity a cheaper way it says so: the exact ZOH in real
-arithmetic, cos and sin of the course by rotation, the angle wrap skipped inside (-3, 3).
+arithmetic, cos and sin of the course by rotation, the angle wrap skipped inside (-3, 3),
+and on a straight ahead the tangent-point search skipped (its blend weight is 0).
 Any split of the steps into calls gives identical numbers (tested). The numpy code stays
 the reference (``Fleet(kernel="numpy")``): it is what the docstrings describe and what the
 kernel is tested against.
@@ -219,83 +220,87 @@ def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
     far_lin_v = -d / dvp - dpsi + qk2 * dvp / 2.0
     kmean = (qh4 - qh3) / (dmax - dmin)
     side = _sign(kmean) if abs(kmean) > STRAIGHT_CURVATURE else 0.0
-    # the tangent-point search along the inner edge: the extreme bearing of the edge
-    # samples; while every sample is ahead the bearing is monotonic in left / fwd, so no
-    # arctangent per sample (as in the numpy code)
-    nc = U.shape[0]
-    base = off[ln]
-    last = cnt[ln] - 1
-    block = int(side + 1.0) * cap
-    jbest, best, ahead = 0, np.inf, True
-    for j in range(nc):
-        g = _sample(base, last, s, dmin, dmax, U, j, inv_ds)
-        ddx, ddy = E[g + block, 0] - x, E[g + block, 1] - y
-        fw = ddx * cyaw + ddy * syaw
-        if not fw > 0.0:
-            ahead = False
-            break
-        val = side * ((ddy * cyaw - ddx * syaw) / fw)
-        if val < best:
-            best, jbest = val, j
-    if not ahead:       # a sample beside or behind (a hairpin): compare bearings
-        jbest, best = 0, np.inf
+    if side == 0.0:
+        # a straight ahead: the blend weight of the tangent point is 0, so the far point is
+        # the preview point (the numpy code's blend of the two gives these numbers; the
+        # tangent search it multiplies by 0 is skipped)
+        far, far_dist, far_s, far_lin = v_bear, v_range, v_s, far_lin_v
+        fx, fy, wt = qx2, qy2, 0.0
+    else:
+        # the tangent-point search along the inner edge: the extreme bearing of the edge
+        # samples; while every sample is ahead the bearing is monotonic in left / fwd, so no
+        # arctangent per sample (as in the numpy code)
+        nc = U.shape[0]
+        base = off[ln]
+        last = cnt[ln] - 1
+        block = int(side + 1.0) * cap
+        jbest, best, ahead = 0, np.inf, True
         for j in range(nc):
             g = _sample(base, last, s, dmin, dmax, U, j, inv_ds)
             ddx, ddy = E[g + block, 0] - x, E[g + block, 1] - y
-            val = side * math.atan2(ddy * cyaw - ddx * syaw, ddx * cyaw + ddy * syaw)
+            fw = ddx * cyaw + ddy * syaw
+            if not fw > 0.0:
+                ahead = False
+                break
+            val = side * ((ddy * cyaw - ddx * syaw) / fw)
             if val < best:
                 best, jbest = val, j
-    jc = min(max(jbest, 1), nc - 2)
-    for m in range(3):      # the samples jc - 1 .. jc + 1 again
-        g = _sample(base, last, s, dmin, dmax, U, jc - 1 + m, inv_ds)
-        gs[m] = g
-        scratch[2, m], scratch[3, m] = E[g + block, 0], E[g + block, 1]
-        ddx, ddy = scratch[2, m] - x, scratch[3, m] - y
-        scratch[0, m] = ddx * cyaw + ddy * syaw
-        scratch[1, m] = ddy * cyaw - ddx * syaw
-    # (scratch's rows read by index: a row view per name costs reference counting)
-    b0 = math.atan2(scratch[1, 0], scratch[0, 0])
-    b1 = math.atan2(scratch[1, 1], scratch[0, 1])
-    b2 = math.atan2(scratch[1, 2], scratch[0, 2])
-    tang0 = math.sin(G[gs[0], _H] - yaw - b0)
-    tang1 = math.sin(G[gs[1], _H] - yaw - b1)
-    tang2 = math.sin(G[gs[2], _H] - yaw - b2)
-    y0, y1, y2 = side * b0, side * b1, side * b2
-    denom = y0 - 2.0 * y1 + y2
-    delta = 0.5 * (y0 - y2) / denom if abs(denom) > 1e-15 else 0.0
-    delta = min(max(delta, -1.0), 1.0)
-    first = tang0 * tang1 <= 0.0
-    fa = tang0 if first else tang1
-    fb = tang1 if first else tang2
-    a = 0 if first else 1      # index into the samples jc - 1 .. jc + 1
-    den = fa - fb
-    u = fa / (1.0 if den == 0 else den) if abs(den) > 1e-15 else 0.5
-    u = min(max(u, 0.0), 1.0)
-    da, db = G[gs[a], _S] - s, G[gs[a + 1], _S] - s
-    t_dist = da + u * (db - da)
-    exa, eya, exb, eyb = scratch[2, a], scratch[3, a], scratch[2, a + 1], scratch[3, a + 1]
-    ax_, ay_, bx_, by_ = exa - x, eya - y, exb - x, eyb - y
-    ra = math.sqrt(ax_ * ax_ + ay_ * ay_)
-    rb = math.sqrt(bx_ * bx_ + by_ * by_)
-    t_range = ra + u * (rb - ra)
-    t_s = s + t_dist
-    k_t = G[gs[1], _K]
-    t_x = exa + u * (exb - exa)
-    t_y = eya + u * (eyb - eya)
-    if side != 0:
+        if not ahead:       # a sample beside or behind (a hairpin): compare bearings
+            jbest, best = 0, np.inf
+            for j in range(nc):
+                g = _sample(base, last, s, dmin, dmax, U, j, inv_ds)
+                ddx, ddy = E[g + block, 0] - x, E[g + block, 1] - y
+                val = side * math.atan2(ddy * cyaw - ddx * syaw, ddx * cyaw + ddy * syaw)
+                if val < best:
+                    best, jbest = val, j
+        jc = min(max(jbest, 1), nc - 2)
+        for m in range(3):      # the samples jc - 1 .. jc + 1 again
+            g = _sample(base, last, s, dmin, dmax, U, jc - 1 + m, inv_ds)
+            gs[m] = g
+            scratch[2, m], scratch[3, m] = E[g + block, 0], E[g + block, 1]
+            ddx, ddy = scratch[2, m] - x, scratch[3, m] - y
+            scratch[0, m] = ddx * cyaw + ddy * syaw
+            scratch[1, m] = ddy * cyaw - ddx * syaw
+        # (scratch's rows read by index: a row view per name costs reference counting)
+        b0 = math.atan2(scratch[1, 0], scratch[0, 0])
+        b1 = math.atan2(scratch[1, 1], scratch[0, 1])
+        b2 = math.atan2(scratch[1, 2], scratch[0, 2])
+        tang0 = math.sin(G[gs[0], _H] - yaw - b0)
+        tang1 = math.sin(G[gs[1], _H] - yaw - b1)
+        tang2 = math.sin(G[gs[2], _H] - yaw - b2)
+        y0, y1, y2 = side * b0, side * b1, side * b2
+        denom = y0 - 2.0 * y1 + y2
+        delta = 0.5 * (y0 - y2) / denom if abs(denom) > 1e-15 else 0.0
+        delta = min(max(delta, -1.0), 1.0)
+        first = tang0 * tang1 <= 0.0
+        fa = tang0 if first else tang1
+        fb = tang1 if first else tang2
+        a = 0 if first else 1      # index into the samples jc - 1 .. jc + 1
+        den = fa - fb
+        u = fa / (1.0 if den == 0 else den) if abs(den) > 1e-15 else 0.5
+        u = min(max(u, 0.0), 1.0)
+        da, db = G[gs[a], _S] - s, G[gs[a + 1], _S] - s
+        t_dist = da + u * (db - da)
+        exa, eya, exb, eyb = scratch[2, a], scratch[3, a], scratch[2, a + 1], scratch[3, a + 1]
+        ax_, ay_, bx_, by_ = exa - x, eya - y, exb - x, eyb - y
+        ra = math.sqrt(ax_ * ax_ + ay_ * ay_)
+        rb = math.sqrt(bx_ * bx_ + by_ * by_)
+        t_range = ra + u * (rb - ra)
+        t_s = s + t_dist
+        k_t = G[gs[1], _K]
+        t_x = exa + u * (exb - exa)
+        t_y = eya + u * (eyb - eya)
         uu = min(max((abs(kmean) - STRAIGHT_CURVATURE) / CURVATURE_FADE, 0.0), 1.0)
         wt = uu * uu * (3.0 - 2.0 * uu)
-    else:
-        wt = 0.0
-    fx = wt * t_x + (1.0 - wt) * qx2
-    fy = wt * t_y + (1.0 - wt) * qy2
-    t_bear = side * (y1 - 0.25 * (y0 - y2) * delta) if side != 0 else v_bear
-    far = wt * t_bear + (1.0 - wt) * v_bear
-    far_dist = wt * t_range + (1.0 - wt) * v_range
-    far_s = wt * t_s + (1.0 - wt) * v_s
-    ak = abs(k_t)
-    far_lin_t = side * t_range * ak / (1.0 - side * d * ak) - dpsi
-    far_lin = wt * far_lin_t + (1.0 - wt) * far_lin_v
+        fx = wt * t_x + (1.0 - wt) * qx2
+        fy = wt * t_y + (1.0 - wt) * qy2
+        t_bear = side * (y1 - 0.25 * (y0 - y2) * delta)
+        far = wt * t_bear + (1.0 - wt) * v_bear
+        far_dist = wt * t_range + (1.0 - wt) * v_range
+        far_s = wt * t_s + (1.0 - wt) * v_s
+        ak = abs(k_t)
+        far_lin_t = side * t_range * ak / (1.0 - side * d * ak) - dpsi
+        far_lin = wt * far_lin_t + (1.0 - wt) * far_lin_v
     ang[i, 0], ang[i, 1], ang[i, 2], ang[i, 3] = s, d, dpsi, kap
     ang[i, 4], ang[i, 5], ang[i, 6], ang[i, 7] = near, far, near_lin, far_lin
     ang[i, 8], ang[i, 9], ang[i, 10], ang[i, 11] = far_dist, wt, side, far_s
@@ -423,11 +428,12 @@ def _touch(G, E, off, cnt, length, inv_ds, cap, line, v, s_m, nsub, dt, near_dis
         for r in range(r0, r1 + 1):
             acc += G[base + r, 0] + G[base + r, 11]
         side = ang[i, 10]
-        block = (2 if side > 0.0 else 1 if side == 0.0 else 0) * cap     # (NaN: a block in range)
-        r0 = min(max(int((s0 + dmin - 1.0) * inv_ds), 0), last)
-        r1 = min(max(int((s0 + dmax + adv) * inv_ds) + 1, 0), last)
-        for r in range(r0, r1 + 1, 4):
-            acc += E[base + block + r, 0]
+        if side != 0.0:     # (on a straight the edge is not searched; NaN: a block in range)
+            block = (2 if side > 0.0 else 0) * cap
+            r0 = min(max(int((s0 + dmin - 1.0) * inv_ds), 0), last)
+            r1 = min(max(int((s0 + dmax + adv) * inv_ds) + 1, 0), last)
+            for r in range(r0, r1 + 1, 4):
+                acc += E[base + block + r, 0]
         po, pc = p_off[i], p_cnt[i]
         lead = path_lead[i] * vi
         for o in (lead, lead + near_distance[i], ff_time[i] * vi):

@@ -90,6 +90,8 @@ def test_compiled_fleet_matches_the_numpy_reference():
     # the run did what it claims: lane-change ramps, slow vehicles, wandering offsets
     assert fast.angles is fast._ang_view                  # the compiled path ran
     assert np.any(fast._extra_from != 0.0) and fast.vehicle._kin_min > 2.0
+    # straights ahead (no tangent search) and curves both ways, at the end
+    assert {0.0, 1.0, -1.0} <= set(fast.angles.side.tolist())
     assert np.ptp(fast.d_m) > 0.1
 
 
