@@ -143,7 +143,9 @@ def _pair(api_name, n, step_s, sim_s, out, repeats: int = 1, note: str = "") -> 
            "ms_per_step_sumo": base["wall_s"] / base["steps"] * 1e3,
            "ms_per_step_nlk": run["wall_s"] / run["steps"] * 1e3,
            "egos": run["egos"], "handbacks": run["handbacks"]}
-    floor = FLOORS.get(step_s) if api_name == "libsumo" and not note else None
+    # (the floors are the issue's, for the 200-vehicle scenario: at fewer vehicles the per-step
+    # work that does not grow with them weighs more)
+    floor = FLOORS.get(step_s) if api_name == "libsumo" and not note and n == 200 else None
     spread = (f" (median of {len(ratios)}: {min(ratios):.2f}-{max(ratios):.2f}; fastest runs {fastest:.2f})"
               if len(ratios) > 1 else "")
     out(f"  {api_name:7s} step {step_s:<4g} s, {n} vehicles, {sim_s:g} s simulated{note}: "
