@@ -51,12 +51,12 @@ def _path_curvature(s, heading, dstar, span_m):
     return road + lateral
 
 
-
 def _rows_kept(n: int, removed) -> np.ndarray:
     """The rows 0..n-1 not in ``removed`` (ascending ints; as ``np.setdiff1d``, without its sort)."""
     keep = np.ones(n, bool)
     keep[np.asarray(removed, int)] = False
     return keep.nonzero()[0]
+
 
 class Fleet:
     """Many NLK-steered vehicles on reference lines.

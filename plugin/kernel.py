@@ -75,6 +75,13 @@ def _wrap(a):
 
 
 @njit(cache=True, inline="always")
+def _tick(c, n):
+    """``(c + 1) % n`` for a counter 0 <= c < n, without the division (a wrapping counter)."""
+    c += 1
+    return 0 if c == n else c
+
+
+@njit(cache=True, inline="always")
 def _sign(a):
     if a > 0.0:
         return 1.0
@@ -197,8 +204,9 @@ def _sample(base, last, s, dmin, dmax, U, j, inv_ds):
 def _perceive_one(i, v, G, E, off, cnt, n2, length, inv_ds, ds, cap, U,
                   line, x, y, yaw, s, d, Dn, Tp, ang, gs, scratch):
     """perception.perceive for vehicle i at its projection (``s``, ``d``) on its line
-    (:func:`_project_near`, :func:`_project_search`); writes row i of ``ang`` (columns ANGLE_FIELDS). ``gs`` (int,
-    3) and ``scratch`` (4, 3) are work space. A leaf (see :func:`_project_near`)."""
+    (:func:`_project_near`, :func:`_project_search`); writes row i of ``ang`` (columns
+    ANGLE_FIELDS). ``gs`` (int, 3) and ``scratch`` (4, 3) are work space. A leaf (see
+    :func:`_project_near`)."""
     ln = line[i]
     dmin = TANGENT_MIN_DISTANCE_M
     dmax = max(TANGENT_MAX_PREVIEW_S * v, dmin + 10.0)
@@ -622,18 +630,8 @@ def _advance(nsub, step_count, dt, v, rows, perceive_now,
             beta = b1
             yr = r1
             s_cur = s_cur + vi * dt
-            phase += 1
-            if phase == pe:
-                phase = 0
-            hk += 1
-            if hk == blen:
-                hk = 0
-            dk += 1
-            if dk == blen:
-                dk = 0
-            exact += 1
-            if exact == COURSE_EXACT_EVERY:
-                exact = 0
+            phase, hk, dk = _tick(phase, pe), _tick(hk, blen), _tick(dk, blen)
+            exact = _tick(exact, COURSE_EXACT_EVERY)
         if perceive_now:
             continue        # (the perception's outputs are written; the state is as it was)
         x_m[i], y_m[i], yaw_rad[i], beta_rad[i], yaw_rate[i], s_m[i] = x, y, yaw, beta, yr, s_cur
