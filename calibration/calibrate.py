@@ -23,7 +23,7 @@ from collections import Counter
 from pathlib import Path
 
 from nlk.plugin.errors import NLKError
-from nlk.plugin.profiles import save_profile
+from nlk.plugin.profiles import profile_from_dict, save_profile
 
 from .fit import curve_windows, fit_profile, match_table, noise_ceiling, split_windows
 from .label import label as label_drive
@@ -61,6 +61,8 @@ def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=prin
     res = fit_profile(None, geometry=fit_geos, name=name or (Path(out).stem if out else "fitted"), max_nfev=max_nfev)
     say(f"closed-loop fit: {res.timing_s['fit']:.1f} s (+ noise levels {res.timing_s['noise']:.1f} s), "
         f"start {res.start}, {res.evaluations} simulated candidates")
+    say(f"  loop decay: {res.stability['decay_per_s']:.3f} 1/s at its slowest speed (least "
+        f"{res.stability['min_decay_per_s']} 1/s)")
     say(f"  noise levels: motor {res.noise['noise_std_deg']:.2f} deg / {res.noise['noise_time_s']:.2f} s, "
         f"aim-point wander {res.noise['wander_std_m']:.3f} m / {res.noise['wander_time_s']:.1f} s")
     ceilings = {}
@@ -110,6 +112,8 @@ def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=prin
                            for n, v in res.per_log.items()},
         "noise": {**res.noise, "source": "moment matching of the residual spectra (nlk.calibration.fit."
                                          "estimate_noise)"},
+        "stability": {**res.stability, "meaning": "decay rate (1/s) of the slowest mode of the linearised "
+                      "driver-vehicle loop, worst over 10-45 m/s; the fit keeps it at least min_decay_per_s"},
         "start_profile": res.start,
         "fitted_parameters": {n: float(v) for n, v in zip(res.names, res.x)},
         "open_loop_steering": {m: {kk: vv for kk, vv in v.items() if kk != "model"} for m, v in ident.items()},
@@ -124,6 +128,8 @@ def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=prin
     prof = dataclasses.replace(res.profile, label=label, calibration=calib,
                                description=f"Fitted to {', '.join(p.name for p in paths)} by nlk calibrate")
     if out is not None:
+        # what is written must be what every loader takes (stability included)
+        profile_from_dict(prof.to_dict(), where=str(out))
         save_profile(prof, out)
         say(f"wrote {out} (label {label})")
     if report_dir is not None:

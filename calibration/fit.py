@@ -22,7 +22,11 @@ Method (research notes §4: calibrate by output error, report free-run fit):
    a forward difference computed in *one* fleet run: the base and every perturbed candidate
    are vehicles of the same vectorised Fleet. A weak prior toward the start profile keeps
    parameters the data cannot see (e.g. far preview on a road whose tangent points are
-   always in range) from wandering.
+   always in range) from wandering. A log shows the loop at its own speeds only, so a
+   hinge residual keeps the fitted loop decaying at :data:`MIN_DECAY_PER_S` or faster at
+   every speed from 10 to 45 m/s, as fast as the built-in profiles' (the profile must
+   drive any SUMO scenario, and every loader refuses a loop that diverges); a solver that
+   still ends outside is pulled back toward its start.
 4. The steering ratio is taken from the sidecar, else estimated from the log (steering
    wheel vs. the front wheel angle the yaw rate needs, in curves). The motor-noise level
    is estimated from the steering residual of the fitted model.
@@ -41,6 +45,7 @@ import numpy as np
 
 from nlk.plugin.errors import NLKError
 from nlk.plugin.profiles import Profile, load_profile
+from nlk.plugin.stability import slowest_decay_per_s
 from nlk.plugin.vehicle import VehicleParams
 
 from .closedloop import Window, recorded_on, run_windows, vehicle_of  # noqa: F401
@@ -68,6 +73,9 @@ PARAMS = (
     ("path", "exit_m", -1.5, 2.0, 0.05, 1.0),
     ("path", "lead_s", 0.0, 5.0, 0.1, 1.0),
 )
+#: Weight of the stability residual of :func:`fit_profile` (the residuals of the data are
+#: scaled so that their sum of squares is about the mean squared normalised error, < 1).
+STABILITY_WEIGHT = 1.0
 #: Parameters fitted by default (see the module docstring for why the others are not).
 DEFAULT_FIT = ("near_gain_p", "near_gain_i", "far_gain_p", "far_anticipation", "feedforward_gain",
                "feedforward_time_s", "near_distance_m", "far_preview_s", "reaction_delay_s",
@@ -107,6 +115,17 @@ def curve_windows(geo: LogGeometry, before_m: float = 250.0, after_m: float = 15
 
 #: Length of the multiple-shooting pieces of the fit's objective (s), see the module docstring.
 SHOOTING_HORIZON_S = 10.0
+
+#: Least decay rate (1/s) of the fitted driver-vehicle loop's slowest mode, at every speed
+#: of :data:`nlk.plugin.stability.CHECK_SPEEDS_MPS` (10-45 m/s): a time constant of at most
+#: 5 s, as the built-in profiles have (0.21-0.25 1/s). A log shows the loop at its own
+#: speeds only. Unconstrained, a fit to a cautious driver at 21 m/s found a loop that
+#: diverged at 32.5 m/s (a profile every loader refuses); held at 0.05 1/s it weaved at
+#: 35 m/s with a damping ratio of 0.03 (SDLP 0.67 m and 8 lane departures at 75 mph in
+#: SUMO, where the built-in cautious profile keeps 0.21 m and none). At 0.2 1/s it drove
+#: 0.26 m and none, and its validation Match % rose by 5 points: the margin also
+#: regularises the fits of the jagged cautious samples (near angle 3.9 -> 9.2, ceiling 11.5).
+MIN_DECAY_PER_S = 0.2
 
 
 def shooting_windows(geo: LogGeometry, windows, horizon_s: float) -> list[Window]:
@@ -401,6 +420,7 @@ class FitResult:
     wander_std_m: float = 0.0
     wander_time_s: float = 0.0
     noise: dict = field(default_factory=dict)
+    stability: dict = field(default_factory=dict)
     per_log: dict = field(default_factory=dict)
     parts: list = field(default_factory=list)
     timing_s: dict = field(default_factory=dict)
@@ -409,7 +429,7 @@ class FitResult:
 def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geometry=None,
                 vehicle: VehicleParams | None = None, prior_weight: float | None = None, max_nfev: int = 8,
                 name: str = "fitted", verbose=None, noise: bool = True,
-                horizon_s: float = SHOOTING_HORIZON_S) -> FitResult:
+                horizon_s: float = SHOOTING_HORIZON_S, min_decay_per_s: float | None = MIN_DECAY_PER_S) -> FitResult:
     """Fit a profile to one or several logs by closed-loop output error (module docstring).
 
     Parameters
@@ -438,6 +458,12 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
     horizon_s : float
         Length of the multiple-shooting pieces of the objective (s); ``inf``: every
         estimation window in one free run.
+    min_decay_per_s : float or None
+        Least decay rate of the loop's slowest mode at every checked speed (1/s, default
+        :data:`MIN_DECAY_PER_S`): a penalty residual keeps the solver inside, and a fit that
+        still ends outside is pulled back toward the start (the largest share of its step
+        that keeps the rate; :attr:`FitResult.stability`). ``None``: unconstrained (the
+        result may be a profile the loaders refuse).
     """
     from scipy.optimize import least_squares
 
@@ -489,6 +515,16 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
     def prior(x):
         return prior_weight * (x - x0) / scale
 
+    def decay(x):
+        prof = make_profile(base, names, x)
+        return slowest_decay_per_s(prof.driver, prof.vehicle())
+
+    def stab(x):
+        # a hinge: 0 while the loop decays at least at min_decay_per_s, 1 at the edge of instability
+        if min_decay_per_s is None:
+            return np.zeros(0)
+        return np.array([STABILITY_WEIGHT * max(0.0, 1.0 - decay(x) / min_decay_per_s)])
+
     def run(xs):
         e = evaluate_parts(parts, "shooting", [make_profile(base, names, x) for x in xs])
         n_eval[0] += len(xs)
@@ -498,7 +534,7 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
         key = x.tobytes()
         if key not in cache:
             cache[key] = run([x])[:, 0]
-        return np.concatenate([cache[key], prior(x)])
+        return np.concatenate([cache[key], prior(x), stab(x)])
 
     def jac(x):
         # forward differences, the base and all perturbed candidates in one fleet
@@ -513,11 +549,22 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
         Rm = run(xs)
         cache[x.tobytes()] = Rm[:, 0]
         J = (Rm[:, 1:] - Rm[:, :1]) / np.array(steps)[None, :]
-        return np.vstack([J, prior_weight * np.diag(1.0 / scale)])
+        s0 = stab(x)
+        Js = np.column_stack([(stab(xi) - s0) / st for xi, st in zip(xs[1:], steps)]) if len(s0) else np.zeros((0, len(x)))
+        return np.vstack([J, prior_weight * np.diag(1.0 / scale), Js])
 
     sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=scale, max_nfev=max_nfev, method="trf",
                         diff_step=None, xtol=1e-4, ftol=1e-5)
     x = sol.x
+    stability = {"min_decay_per_s": min_decay_per_s, "step_kept": 1.0}
+    if min_decay_per_s is not None:
+        need = min(min_decay_per_s, decay(x0))   # a start of its own may decay slower
+        if decay(x) < need:
+            x, kept = _pull_back(x0, x, lambda xx: decay(xx) >= need)
+            stability["step_kept"] = round(kept, 4)
+            say(f"stability: the fit's loop decayed slower than {need:.3f} 1/s at some speed; "
+                f"kept {kept:.0%} of its step from the start")
+    stability["decay_per_s"] = round(decay(x), 4)
     t_fit = time.perf_counter() - t0
     say(f"fit: cost {sol.cost * 2:.4g} after {sol.nfev} evaluations ({t_fit:.1f} s)")
     ratio = parts[0].steering_ratio
@@ -553,9 +600,23 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
                      validation_eval=ev_v, estimation_eval=ev_e,
                      windows=(tuple(parts[0].estimation), tuple(parts[0].validation)),
                      wander_std_m=nz["wander_std_m"], wander_time_s=nz["wander_time_s"], noise=nz,
+                     stability=stability,
                      per_log=per_log, parts=parts,
                      timing_s={"fit": round(t_fit, 2), "noise": round(t_noise, 2),
                                "total": round(time.perf_counter() - t0, 2)})
+
+
+def _pull_back(x0: np.ndarray, x1: np.ndarray, ok, iterations: int = 12):
+    """The point ``x0 + t (x1 - x0)`` with the largest ``t`` in [0, 1] that bisection finds
+    with ``ok`` true (``ok(x0)`` must hold); returns it and ``t``."""
+    lo, hi = 0.0, 1.0
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if ok(x0 + mid * (x1 - x0)):
+            lo = mid
+        else:
+            hi = mid
+    return x0 + lo * (x1 - x0), lo
 
 
 def noise_ceiling(geo: LogGeometry, human, windows=None) -> dict:

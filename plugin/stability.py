@@ -139,6 +139,25 @@ def check_stability(driver: DriverParams, vehicle: VehicleParams | None = None,
     return worst
 
 
+def slowest_decay_per_s(driver: DriverParams, vehicle: VehicleParams | None = None,
+                        speeds_mps=CHECK_SPEEDS_MPS) -> float:
+    """Decay rate (1/s) of the loop's slowest mode, the worst over all ``speeds_mps``:
+    minus the largest real part of its poles.
+
+    Positive for a loop that holds the lane at every speed (``1 / value`` is then the time
+    constant, s, of its slowest mode), negative if it diverges somewhere. Unlike
+    :func:`check_stability` it never raises and it looks at every speed, so it varies
+    continuously with the parameters (a fit can keep it above a margin).
+    """
+    vehicle = VehicleParams() if vehicle is None else vehicle
+    return -_largest_real(driver, vehicle, tuple(float(v) for v in speeds_mps))
+
+
+@functools.lru_cache(maxsize=4096)
+def _largest_real(driver: DriverParams, vehicle: VehicleParams, speeds: tuple) -> float:
+    return max(float(np.max(closed_loop_poles(driver, vehicle, v).real)) for v in speeds)
+
+
 @functools.lru_cache(maxsize=256)
 def _worst_pole(driver: DriverParams, vehicle: VehicleParams, speeds: tuple):
     worst = -np.inf

@@ -47,8 +47,18 @@ def test_calibrate_two_logs(logs, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "noise ceiling" in text
     from nlk.plugin.profiles import load_profile
+    from nlk.plugin.stability import slowest_decay_per_s
 
-    assert load_profile(out).driver.noise_std_deg > 0
+    # the written profile carries the noise levels of its calibration block (with one
+    # estimation curve per log, how the noise splits between motor noise and aim-point
+    # wander is poorly resolved: either may come out 0), and its loop keeps the margin
+    drv = load_profile(out).driver
+    noise = cal["noise"]
+    assert (drv.noise_std_deg, drv.wander_std_m) == (pytest.approx(noise["noise_std_deg"]),
+                                                     pytest.approx(noise["wander_std_m"]))
+    assert drv.noise_std_deg + 10 * drv.wander_std_m > 0.1
+    assert cal["stability"]["decay_per_s"] == pytest.approx(slowest_decay_per_s(drv), abs=1e-4)
+    assert cal["stability"]["decay_per_s"] >= cal["stability"]["min_decay_per_s"]
 
 
 def test_simulate_like(logs, tmp_path):

@@ -206,3 +206,73 @@ def test_shooting_pieces_cover_each_window(short_logs):
     assert shooting_windows(geo, est, 1e9) == [type(w)(w.segment, w.start, w.stop, w.curves) for w in est]
     with pytest.raises(ValueError, match="horizon_s must be positive"):
         fit_profile(None, geometry=geo, horizon_s=0.0)
+
+
+@pytest.fixture(scope="module")
+def tight_town_drive():
+    """A cautious human at 21 m/s on 280-450 m curves in a 3.5 m lane: its data show the
+    loop at 21 m/s only, and an unconstrained fit of it diverged at 32.5 m/s."""
+    from nlk.calibration.reference_human import HumanTraits
+
+    road = sections_polyline([("straight", 300, 0), ("curve", 400, -320.0), ("straight", 250, 0),
+                              ("curve", 500, 450.0), ("straight", 300, 0), ("curve", 350, -280.0),
+                              ("straight", 300, 0), ("curve", 450, 380.0), ("straight", 300, 0)])
+    h = ReferenceHuman("cautious", HumanTraits(inattention_per_min=0.5, perception_noise_rad=0.003))
+    return build_geometry(record([h], road, [21.0], seed=5, lane_width_m=3.5)[0])
+
+
+def test_fitted_loop_holds_the_lane_at_every_checked_speed(tight_town_drive, tmp_path):
+    from nlk.calibration.fit import MIN_DECAY_PER_S
+    from nlk.plugin.profiles import load_profile, save_profile
+    from nlk.plugin.stability import slowest_decay_per_s
+
+    free = fit_profile(None, geometry=tight_town_drive, max_nfev=8, noise=False, min_decay_per_s=None)
+    res = fit_profile(None, geometry=tight_town_drive, max_nfev=8, noise=False)
+    p = res.profile
+    print("unconstrained decay", free.stability, "constrained", res.stability, res.validation)
+    assert free.stability == {"min_decay_per_s": None, "step_kept": 1.0,
+                              "decay_per_s": pytest.approx(slowest_decay_per_s(free.profile.driver), abs=1e-4)}
+    assert slowest_decay_per_s(p.driver, p.vehicle()) >= MIN_DECAY_PER_S - 1e-9
+    assert res.stability["decay_per_s"] >= MIN_DECAY_PER_S
+    # what calibration writes, every loader takes
+    assert load_profile(save_profile(p, tmp_path / "fitted.json")).driver == p.driver
+    assert res.validation["far angle"]["L2"] > 60
+    # and it keeps a lane at 75 mph (33.5 m/s, far from the log's 21 m/s) about as well as
+    # the built-in cautious profile with the same motor noise and wander; held at a decay
+    # of 0.05 1/s only, this fit weaved (a damping ratio of 0.03 at 35 m/s)
+    import dataclasses
+
+    from nlk.calibration.metrics import sdlp
+    from nlk.plugin.road import ReferenceLine
+    from nlk.plugin.simulate import simulate
+
+    ref = load_profile("cautious")
+    noisy = dataclasses.replace(p, driver=p.driver.replace(
+        **{k: getattr(ref.driver, k) for k in ("noise_std_deg", "noise_time_s", "wander_std_m", "wander_time_s")}))
+    straight = ReferenceLine(sections_polyline([("straight", 3500, 0)]), 3.75)
+    sim = simulate(straight, [noisy, ref], 33.5, duration_s=90.0, seed=2, record_every=10)
+    sd = [sdlp((lg["y_m"] - lg["y_ref_m"])[300:]) for lg in sim.logs]
+    print("SDLP at 33.5 m/s: fitted %.3f m, built-in %.3f m" % tuple(sd))
+    assert sd[0] < 1.6 * sd[1]
+
+
+def test_a_fit_that_ends_outside_the_margin_is_pulled_back_toward_its_start(tight_town_drive, monkeypatch):
+    """Without the penalty residual the solver leaves the margin (as unconstrained); the
+    pull-back then keeps the largest share of its step that decays fast enough."""
+    import nlk.calibration.fit as fit
+    from nlk.plugin.stability import slowest_decay_per_s
+
+    monkeypatch.setattr(fit, "STABILITY_WEIGHT", 0.0)
+    res = fit_profile(None, geometry=tight_town_drive, max_nfev=8, noise=False)
+    print(res.stability, res.validation)
+    assert 0.0 < res.stability["step_kept"] < 1.0
+    assert slowest_decay_per_s(res.profile.driver) >= fit.MIN_DECAY_PER_S - 1e-9
+
+
+def test_pull_back_keeps_the_largest_feasible_share_of_the_step():
+    from nlk.calibration.fit import _pull_back
+
+    x, t = _pull_back(np.zeros(2), np.array([2.0, -4.0]), lambda z: z[0] <= 0.5)
+    np.testing.assert_allclose(t, 0.25, atol=1e-3)
+    np.testing.assert_allclose(x, [0.5, -1.0], atol=4e-3)
+    assert x[0] <= 0.5

@@ -48,3 +48,19 @@ def test_unstable_profile_refused_on_load_with_speed(tmp_path):
 def test_no_lag_case():
     poles = closed_loop_poles(DriverParams(neuromuscular_lag_s=0.0), VehicleParams(), 30.0)
     assert np.all(np.isfinite(poles))
+
+
+def test_slowest_decay_is_the_worst_pole_over_all_speeds_and_never_raises():
+    from nlk.plugin.stability import CHECK_SPEEDS_MPS, check_stability, slowest_decay_per_s
+
+    p = load_profile("cautious")
+    decay = slowest_decay_per_s(p.driver, p.vehicle())
+    assert decay == pytest.approx(-check_stability(p.driver, p.vehicle()), abs=1e-12)
+    by_speed = [np.max(closed_loop_poles(p.driver, p.vehicle(), v).real) for v in CHECK_SPEEDS_MPS]
+    assert decay == pytest.approx(-max(by_speed), abs=1e-12)
+    assert 0.2 < decay < 0.3
+    # a loop that diverges at high speed only: negative, and not an error
+    bad = DriverParams(near_gain_p=0.5, near_gain_i=0.5, far_gain_p=0.05)
+    assert slowest_decay_per_s(bad) < 0
+    assert slowest_decay_per_s(bad, speeds_mps=(10.0,)) == pytest.approx(
+        -np.max(closed_loop_poles(bad, VehicleParams(), 10.0).real), abs=1e-12)
