@@ -12,7 +12,8 @@ For every log and every curve (log-only geometry, :mod:`.roadlog`) one row with:
 - time to line crossing: the median over the curve of the TLC to the lane edge the car
   moves toward, from d, its rate and the lane width (s; capped at 20 s).
 
-Per log also SDLP on the straights. Only the needed columns are read, a CSV in chunks, and
+Per log also SDLP on the straights and the reversal rates over the whole log (gap 3 deg at
+0.6 Hz, and small reversals: gap 0.1 deg at 2 Hz). Only the needed columns are read, a CSV in chunks, and
 only the per-sample quantities the analysis uses are kept (bounded memory: about 1 GB for a
 10-hour 100 Hz log, see tests/test_calib_long.py).
 """
@@ -133,7 +134,8 @@ def analyze_log(path) -> dict:
     srows = straight_rows(geo)
     summary = {"log": geo.name, "rows": len(geo.s), "curves": len(geo.curves), "lane_changes": len(geo.lane_change_rows),
                "sdlp_straights_m": sdlp(geo.d[srows]) if srows.size > 2 else math.nan,
-               "reversal_rate_per_min": segments_reversal_rate(geo, sw)}
+               "reversal_rate_per_min": segments_reversal_rate(geo, sw),
+               "small_reversal_rate_per_min": segments_reversal_rate(geo, sw, *reversals.SMALL)}
     return {"geometry": geo, "curves": rows, "summary": summary}
 
 
@@ -198,7 +200,8 @@ def analyze(paths, out=None, say=print) -> dict:
     for res in results:
         sm = res["summary"]
         say(f"{sm['log']}: {sm['curves']} curves, {sm['lane_changes']} lane changes, SDLP (straights) "
-            f"{sm['sdlp_straights_m']:.3f} m, reversal rate {sm['reversal_rate_per_min']:.1f} /min")
+            f"{sm['sdlp_straights_m']:.3f} m, reversal rate {sm['reversal_rate_per_min']:.1f} /min "
+            f"(small reversals {sm['small_reversal_rate_per_min']:.1f} /min)")
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,8 @@ Steps: log-only geometry (:mod:`.roadlog`), closed-loop output-error fit (:mod:`
 the estimation curves of *all* logs (one residual vector over every log), free-run Match %
 on the validation curves of every log (reported per log and pooled), NARX and
 Hammerstein-Wiener identification of the steering (:mod:`.narx`, estimated on all logs'
-estimation curves, validated per log), the label of every log (:mod:`.label`) and a
+estimation curves, validated per log), the behaviour check of the fitted profile with its
+noise against every log (:mod:`.behaviour`), the label of every log (:mod:`.label`) and a
 profile JSON that :func:`nlk.plugin.profiles.load_profile` reads, whose ``calibration``
 block holds the labels, the fit tables, the noise levels and the data provenance.
 
@@ -25,6 +26,8 @@ from pathlib import Path
 from nlk.plugin.errors import NLKError
 from nlk.plugin.profiles import profile_from_dict, save_profile
 
+from .behaviour import RUNS as BEHAVIOUR_RUNS
+from .behaviour import behaviour_check, behaviour_lines
 from .fit import curve_windows, fit_profile, match_table, noise_ceiling, split_windows
 from .label import label as label_drive
 from .narx import identify_parts
@@ -43,8 +46,12 @@ def _row(v: dict) -> str:
     return "  ".join(f"{k.split()[0]} {x['L1']:6.2f}/{x['L2']:6.2f}" for k, x in v.items())
 
 
-def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=print, max_nfev: int = 8) -> dict:
-    """Calibrate a profile from log paths; returns a summary dict (and writes ``out``)."""
+def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=print, max_nfev: int = 8,
+              behaviour_runs: int = BEHAVIOUR_RUNS) -> dict:
+    """Calibrate a profile from log paths; returns a summary dict (and writes ``out``).
+
+    ``behaviour_runs`` noise realisations of the fitted profile are driven over every log's
+    road for the behaviour check (:mod:`.behaviour`); 0 skips it."""
     from .reference_human import ReferenceHuman
 
     t0 = time.perf_counter()
@@ -84,6 +91,16 @@ def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=prin
     for m, v in ident.items():
         say(f"  {m:20s} steering Match % (free run, validation) L1 {v['validation']['L1']:6.2f}  "
             f"L2 {v['validation']['L2']:6.2f}  ({v['fit_time_s']:.1f} s)")
+    behaviour = {}
+    if behaviour_runs > 0:
+        say(f"  behaviour: the fitted profile with its noise, {behaviour_runs} runs over each log's road "
+            "(log value, runs' mean +- sd):")
+        for p, g in zip(paths, geos):
+            if g.segments:
+                behaviour[g.name] = behaviour_check(res.profile, p, geometry=g, runs=behaviour_runs)
+                say(f"    {g.name}")
+                for line in behaviour_lines(behaviour[g.name]):
+                    say(f"      {line}")
     labels = {}
     for g, u in zip(geos, usable):
         if g.curves:
@@ -112,6 +129,9 @@ def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=prin
                            for n, v in res.per_log.items()},
         "noise": {**res.noise, "source": "moment matching of the residual spectra (nlk.calibration.fit."
                                          "estimate_noise)"},
+        "behaviour_per_log": behaviour,
+        "behaviour_method": f"the fitted profile with its noise driven {behaviour_runs} times over each log's "
+                            "road and speed (nlk.calibration.behaviour); log value vs the runs' mean and sd",
         "stability": {**res.stability, "meaning": "decay rate (1/s) of the slowest mode of the linearised "
                       "driver-vehicle loop, worst over 10-45 m/s; the fit keeps it at least min_decay_per_s"},
         "start_profile": res.start,
@@ -135,7 +155,7 @@ def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=prin
     if report_dir is not None:
         from .report import calibration_report
 
-        files = calibration_report(res.parts[0].geo, res, ident, Path(report_dir))
+        files = calibration_report(res.parts[0].geo, res, ident, Path(report_dir), behaviour=behaviour)
         say(f"report: {len(files)} files in {report_dir}")
     return {"profile": prof, "fit": res, "identification": ident, "labels": labels, "label": label,
             "ceilings": ceilings, "geometries": geos}

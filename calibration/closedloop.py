@@ -214,6 +214,14 @@ def simulate_like(profile, log, seed: int = 0, vehicle: VehicleParams | None = N
     vehicle : VehicleParams, optional
         Default: Table 2.2 with the sidecar's vehicle fields.
     """
+    return simulate_like_runs([profile], log, seed, vehicle, geometry)[0]
+
+
+def simulate_like_runs(profiles, log, seed: int = 0, vehicle: VehicleParams | None = None,
+                       geometry: LogGeometry | None = None) -> list[dict]:
+    """:func:`simulate_like` for several profiles at once, one vehicle each in one fleet;
+    the same profile given twice is two runs with their own noise streams. The first run is
+    the one :func:`simulate_like` gives for the same seed."""
     geo = geometry if geometry is not None else build_geometry(log)
     if not geo.segments:
         from nlk.plugin.errors import NLKError
@@ -221,12 +229,17 @@ def simulate_like(profile, log, seed: int = 0, vehicle: VehicleParams | None = N
         raise NLKError(f"{geo.name}: no stretch of at least 10 s without a lane change to drive")
     veh = vehicle if vehicle is not None else vehicle_of(geo)
     windows = [Window(sg.index, sg.start, sg.stop) for sg in geo.segments]
-    t = geo.cols["time_s"]
     dt = 0.01
     rate = geo.rate_hz
     rec = max(int(round(1.0 / (rate * dt))), 1) if rate <= 100 else 1
-    res = run_windows(geo, windows, [load_profile(profile)], vehicle=veh, seed=seed, dt_s=dt,
+    res = run_windows(geo, windows, [load_profile(p) for p in profiles], vehicle=veh, seed=seed, dt_s=dt,
                       record_every=rec)
+    return [_columns_like(geo, windows, res, j) for j in range(len(profiles))]
+
+
+def _columns_like(geo: LogGeometry, windows, res, j: int) -> dict:
+    """The log columns of run ``j`` of :func:`run_windows` output ``res`` at the log's times."""
+    t = geo.cols["time_s"]
     parts = {k: [] for k in ("time_s", "x_m", "y_m", "x_ref_m", "y_ref_m", "yaw_rad", "speed_mps",
                              "steering_wheel_deg", "yaw_rate_radps", "relative_yaw_rad", "lane_width_m",
                              "lane_index", "s_m", "lateral_offset_m", "desired_offset_m", "near_angle_rad",
@@ -235,7 +248,7 @@ def simulate_like(profile, log, seed: int = 0, vehicle: VehicleParams | None = N
         seg = geo.segments[w.segment]
         tt = t[w.start:w.stop]
         tr = t[w.start] + o["t"]
-        pick = lambda a: np.interp(tt, tr, a[:, 0])  # noqa: E731
+        pick = lambda a: np.interp(tt, tr, a[:, j])  # noqa: E731
         s = pick(o["s"])
         xr, yr = geo.lines.point_at(seg.line, s)
         h = geo.lines.heading_at(seg.line, s)

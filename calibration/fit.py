@@ -370,6 +370,112 @@ def estimate_noise(parts, profile: Profile, det: Evaluation | None = None, seeds
             "relative_misfit": float(rn / np.sqrt(bins.sum()))}
 
 
+#: Statistics whose variance the noise levels are scaled to match over whole logs
+#: (:func:`scale_noise_to_drive`): lateral offset on the straights (SDLP squared), steering
+#: wheel angle on the straights, steering wheel angle in the taking phase of each curve.
+DRIVE_MOMENTS = ("offset on straights", "steering on straights", "steering in curves")
+#: Noise runs per source in :func:`scale_noise_to_drive`.
+DRIVE_SEEDS = 3
+
+
+def _drive_moments(geo: LogGeometry, d: np.ndarray, sw: np.ndarray) -> np.ndarray:
+    """The :data:`DRIVE_MOMENTS` of one drive at the log's rows (NaN where not driven):
+    variance of the offset and of the steering over the straight rows, mean over curves of
+    the steering's variance in the taking phase."""
+    from .roadlog import curve_phases, straight_rows
+
+    sr = straight_rows(geo)
+    sr = sr[np.isfinite(d[sr]) & np.isfinite(sw[sr])]
+    curves = [curve_phases(geo, c)["taking"] for c in geo.curves]
+    curves = [r[np.isfinite(sw[r])] for r in curves]
+    curves = [r for r in curves if r.size > 10]
+    v_curve = float(np.mean([np.var(sw[r]) for r in curves])) if curves else math.nan
+    if sr.size < 10:
+        return np.array([math.nan, math.nan, v_curve])
+    return np.array([np.var(d[sr]), np.var(sw[sr]), v_curve])
+
+
+def _simulated_moments(parts, profiles, seed: int) -> np.ndarray:
+    """:func:`_drive_moments` of every profile driven over every log (``simulate_like``),
+    pooled over the logs weighted by their rows: shape (len(profiles), 3)."""
+    from .closedloop import simulate_like_runs
+
+    tot, wsum = np.zeros((len(profiles), len(DRIVE_MOMENTS))), np.zeros(len(DRIVE_MOMENTS))
+    for pt in parts:
+        geo = pt.geo
+        if not geo.segments:
+            continue
+        idx = np.concatenate([np.arange(sg.start, sg.stop) for sg in geo.segments])
+        runs = simulate_like_runs(profiles, None, seed=seed, vehicle=pt.vehicle, geometry=geo)
+        n = len(geo.s)
+        for j, cols in enumerate(runs):
+            d, sw = np.full(n, np.nan), np.full(n, np.nan)
+            d[idx[:len(cols["lateral_offset_m"])]] = cols["lateral_offset_m"]
+            sw[idx[:len(cols["steering_wheel_deg"])]] = cols["steering_wheel_deg"]
+            m = _drive_moments(geo, d, sw)
+            ok = np.isfinite(m)
+            tot[j, ok] += m[ok] * n
+            if j == 0:
+                wsum[ok] += n
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return tot / wsum
+
+
+def _recorded_moments(parts) -> np.ndarray:
+    tot, wsum = np.zeros(len(DRIVE_MOMENTS)), np.zeros(len(DRIVE_MOMENTS))
+    for pt in parts:
+        geo = pt.geo
+        if not geo.segments:
+            continue
+        m = _drive_moments(geo, geo.d, geo.cols["steering_wheel_deg"])
+        ok = np.isfinite(m)
+        tot[ok] += m[ok] * len(geo.s)
+        wsum[ok] += len(geo.s)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return tot / wsum
+
+
+def scale_noise_to_drive(parts, profile: Profile, nz: dict, seeds: int = DRIVE_SEEDS, seed: int = 0) -> dict:
+    """Motor-noise and wander levels that make ``profile`` drive the logs with their spread.
+
+    :func:`estimate_noise` matches residual power in 40 s free-run windows, where a slow
+    deviation has no time to build up and the sources the model lacks (perception noise,
+    inattention) are split by their spectra: measured on the samples, the profile then drove
+    with 0.6 of the log's SDLP. Here the profile is driven over each whole log
+    (:func:`~.closedloop.simulate_like_runs`) noise-free, with unit motor noise (1 deg,
+    ``nz``'s time constant) and with unit wander (0.1 m, ``nz``'s time constant), ``seeds``
+    runs each in one fleet. The loop being close to linear, each of the
+    :data:`DRIVE_MOMENTS` is the noise-free value plus ``a`` times the motor run's increase
+    plus ``b`` times the wander run's; non-negative least squares on the relative errors
+    against the log's moments gives ``a = std_motor^2`` and ``b = (std_wander / 0.1)^2``.
+    The time constants stay ``nz``'s. Returns ``nz`` with the new levels, the old ones as
+    ``band_noise_std_deg`` / ``band_wander_std_m`` and ``drive_misfit`` (relative rms).
+    """
+    from scipy.optimize import nnls
+
+    quiet = make_profile(profile, (), ())
+    motor = make_profile(profile, (), (), noise={"noise_std_deg": 1.0, "noise_time_s": nz["noise_time_s"],
+                                                 "wander_std_m": 0.0})
+    wander = make_profile(profile, (), (), noise={"noise_std_deg": 0.0, "wander_std_m": 0.1,
+                                                  "wander_time_s": nz["wander_time_s"]})
+    k = max(int(seeds), 1)
+    m = _simulated_moments(parts, [quiet] + [motor] * k + [wander] * k, seed)
+    obs = _recorded_moments(parts)
+    base = m[0]
+    dm = np.mean(m[1:1 + k], axis=0) - base
+    dw = np.mean(m[1 + k:], axis=0) - base
+    ok = np.isfinite(obs) & np.isfinite(base) & np.isfinite(dm) & np.isfinite(dw) & (obs > 0)
+    out = dict(nz, band_noise_std_deg=nz["noise_std_deg"], band_wander_std_m=nz["wander_std_m"])
+    if ok.sum() < 2:
+        out["drive_misfit"] = math.nan      # too little straight road or curve: keep the band levels
+        return out
+    A = np.column_stack([dm[ok], dw[ok]]) / obs[ok, None]
+    coef, rn = nnls(A, (obs[ok] - base[ok]) / obs[ok])
+    out.update(noise_std_deg=float(min(np.sqrt(coef[0]), 30.0)), wander_std_m=float(min(np.sqrt(coef[1]) * 0.1, 1.0)),
+               drive_misfit=float(rn / np.sqrt(ok.sum())))
+    return out
+
+
 # ----------------------------------------------------------------------------- the fit
 def effective_samples(ev: Evaluation, column: int = 0) -> float:
     """Effective number of independent samples of the residuals of candidate ``column``:
@@ -574,8 +680,8 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
     n_eval[0] += 2
     t1 = time.perf_counter()
     if noise:
-        nz = estimate_noise(parts, prof0)
-        n_eval[0] += 2 * (len(MOTOR_TIMES_S) + len(WANDER_TIMES_S))
+        nz = scale_noise_to_drive(parts, prof0, estimate_noise(parts, prof0))
+        n_eval[0] += 2 * (len(MOTOR_TIMES_S) + len(WANDER_TIMES_S)) + 1 + 2 * DRIVE_SEEDS
     else:
         nz = {"noise_std_deg": 0.0, "noise_time_s": base.driver.noise_time_s, "wander_std_m": 0.0,
               "wander_time_s": base.driver.wander_time_s}

@@ -28,8 +28,22 @@ def table_41(res, ident) -> str:
     return "\n".join(lines) + "\n"
 
 
-def calibration_report(geo, res, ident, out: Path) -> list[Path]:
-    """Figures recorded vs simulated (near, far, offset, steering) per validation curve + table."""
+def behaviour_table(behaviour: dict) -> str:
+    """Markdown table of :func:`~.behaviour.behaviour_check` results, one block per log."""
+    from .behaviour import METRICS
+
+    lines = ["| log | statistic | log | fitted profile, mean | sd over runs |", "|---|---|---|---|---|"]
+    for name, check in behaviour.items():
+        for k, lab, unit in METRICS:
+            c = check[k]
+            lines.append(f"| {name} | {lab} ({unit}) | {c['log']:.3f} | {c['mean']:.3f} | {c['sd']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def calibration_report(geo, res, ident, out: Path, behaviour: dict | None = None) -> list[Path]:
+    """Figures recorded vs simulated (near, far, offset, steering) per validation curve, the
+    Table 4.1-like table and (``behaviour``: per log, from :func:`~.behaviour.behaviour_check`)
+    the behaviour table."""
     plt = _plt()
     out.mkdir(parents=True, exist_ok=True)
     files = []
@@ -65,4 +79,8 @@ def calibration_report(geo, res, ident, out: Path) -> list[Path]:
     p = out / "table_4_1.md"
     p.write_text(table_41(res, ident), "utf-8")
     files.append(p)
+    if behaviour:
+        p = out / "behaviour.md"
+        p.write_text(behaviour_table(behaviour), "utf-8")
+        files.append(p)
     return files

@@ -43,9 +43,14 @@ def test_calibrate_two_logs(logs, tmp_path, capsys):
     assert prof["label"] == "aggressive"
     assert set(cal["match_percent_per_log"]) == {"drive0.csv", "drive1.csv"}
     assert set(cal["noise_ceiling_per_log"]) == {"drive0.csv", "drive1.csv"}
+    beh = cal["behaviour_per_log"]
+    assert set(beh) == {"drive0.csv", "drive1.csv"}
+    assert all(len(v["sdlp_straights_m"]["runs"]) == 5 and v["sdlp_straights_m"]["sd"] > 0 for v in beh.values())
     assert (tmp_path / "r" / "table_4_1.md").exists()
+    table = (tmp_path / "r" / "behaviour.md").read_text()
+    assert table.count("| drive0.csv |") == table.count("| drive1.csv |") == 6
     text = capsys.readouterr().out
-    assert "noise ceiling" in text
+    assert "noise ceiling" in text and "SDLP on straights" in text
     from nlk.plugin.profiles import load_profile
     from nlk.plugin.stability import slowest_decay_per_s
 
@@ -84,6 +89,9 @@ def test_bad_inputs(tmp_path, capsys):
     assert "bad.csv" in _one_line_error(capsys)
     assert main(["calibrate", str(tmp_path / "missing.csv"), "-o", str(tmp_path / "p.json")]) == 2
     assert "missing.csv" in _one_line_error(capsys)
+    assert not (tmp_path / "p.json").exists()
+    assert main(["calibrate", str(bad), "-o", str(tmp_path / "p.json"), "--behaviour-runs", "-1"]) == 2
+    assert "--behaviour-runs must be 0 or more, got -1" in _one_line_error(capsys)
     assert not (tmp_path / "p.json").exists()
 
 

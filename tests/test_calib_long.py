@@ -107,13 +107,16 @@ GEN = textwrap.dedent('''
             df.to_csv(f, header=False, index=False)
 ''')
 
+# peak RSS of this process's own memory: VmHWM (kB) of /proc/self/status. getrusage's
+# ru_maxrss is not it on Linux: it keeps the high-water mark of the forked copy of the parent
+# (the pytest process) across exec, so a parent grown by earlier tests counted as the child's.
 RUN = textwrap.dedent('''
-    import resource, sys, time
+    import sys, time
     from nlk.calibration.analysis import analyze
     t = time.perf_counter()
     r = analyze([sys.argv[1]], say=lambda *a: None)
-    print(len(r["curves"]), r["logs"][0]["rows"], round(time.perf_counter() - t, 1),
-          resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    hwm = [ln.split()[1] for ln in open("/proc/self/status") if ln.startswith("VmHWM:")][0]
+    print(len(r["curves"]), r["logs"][0]["rows"], round(time.perf_counter() - t, 1), hwm)
 ''')
 
 

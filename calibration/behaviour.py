@@ -1,0 +1,95 @@
+"""Behaviour check of a fitted profile: does it drive like the log, noise included?
+
+Match % (:mod:`.fit`) measures the deterministic part of a fit: the *noise-free* profile in
+free run against the recording. A profile also carries noise levels (motor noise, aim-point
+wander), and every SUMO run uses them. This check drives the profile *with its noise* over
+the log's road, lane width and speed trace (:func:`.closedloop.simulate_like_runs`: ``runs``
+noise realisations, one fleet) and compares the statistics that :func:`.analysis.analyze_log`
+gives for the log with those of each run: SDLP on the straights, steering reversal rates
+(SAE J2944, large and small), and per-curve means of the inside offset, the steering
+standard deviation and the closest approach to the apex.
+
+The spread over the runs shows how much a statistic varies between two drives of the same
+driver on this road; a log value many spreads away from the runs' mean is a behaviour the
+profile does not reproduce.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .analysis import analyze_log
+from .closedloop import simulate_like_runs
+
+#: Runs of :func:`behaviour_check` by default.
+RUNS = 5
+
+#: The statistics compared: (key, label, unit).
+METRICS = (("sdlp_straights_m", "SDLP on straights", "m"),
+           ("reversal_rate_per_min", "steering reversals (3 deg, 0.6 Hz)", "1/min"),
+           ("small_reversal_rate_per_min", "steering reversals (0.1 deg, 2 Hz)", "1/min"),
+           ("mean_inside_offset_m", "mean inside offset in curves", "m"),
+           ("steer_std", "steering std in curves", "deg"),
+           ("apex_approach_m", "closest approach to the apex", "m"))
+
+_PER_CURVE = ("mean_inside_offset_m", "steer_std", "apex_approach_m")
+
+
+def drive_statistics(log) -> dict:
+    """The :data:`METRICS` of one drive (a log path, :class:`~.logs.Log` or dict of columns):
+    whole-log values from :func:`~.analysis.analyze_log`'s summary, per-curve ones averaged
+    over the curves (NaN without a curve)."""
+    res = analyze_log(log)
+    out = {k: float(res["summary"][k]) for k in ("sdlp_straights_m", "reversal_rate_per_min",
+                                                 "small_reversal_rate_per_min")}
+    for k in _PER_CURVE:
+        vals = [float(r[k]) for r in res["curves"] if r.get(k) is not None and np.isfinite(r[k])]
+        out[k] = float(np.mean(vals)) if vals else math.nan
+    return out
+
+
+def behaviour_check(profile, log, geometry=None, runs: int = RUNS, seed: int = 0) -> dict:
+    """Compare a profile, noise included, with a log (module docstring).
+
+    Parameters
+    ----------
+    profile : Profile or str
+        Driven with its own noise levels.
+    log : path, Log or dict of columns
+        The recording.
+    geometry : LogGeometry, optional
+        ``log``'s geometry, if already built.
+    runs : int
+        Noise realisations (one vehicle each, in one fleet).
+    seed : int
+        Run seed: the same seed gives the same runs.
+
+    Returns
+    -------
+    dict
+        Per key of :data:`METRICS`: ``log`` (the recording's value), ``runs`` (one value per
+        run), ``mean`` and ``sd`` (sample standard deviation) over the runs.
+    """
+    if runs < 1:
+        raise ValueError(f"behaviour_check: runs must be at least 1, got {runs}")
+    rec = drive_statistics(log)
+    sims = [drive_statistics(cols) for cols in
+            simulate_like_runs([profile] * runs, log, seed=seed, geometry=geometry)]
+    out = {}
+    for k, _, _ in METRICS:
+        vals = [s[k] for s in sims]
+        fin = [v for v in vals if np.isfinite(v)]
+        out[k] = {"log": rec[k], "runs": vals, "mean": float(np.mean(fin)) if fin else math.nan,
+                  "sd": float(np.std(fin, ddof=1)) if len(fin) > 1 else math.nan}
+    return out
+
+
+def behaviour_lines(check: dict) -> list[str]:
+    """The check as printable lines: label, log value, runs' mean +- sd."""
+    lines = []
+    for k, lab, unit in METRICS:
+        c = check[k]
+        lines.append(f"{lab + ' (' + unit + ')':42s} {c['log']:8.3f}   {c['mean']:8.3f} +- {c['sd']:.3f}")
+    return lines
