@@ -76,7 +76,7 @@ def behaviour_check(profile, log, geometry=None, runs: int = RUNS, seed: int = 0
         raise ValueError(f"behaviour_check: runs must be at least 1, got {runs}")
     rec = drive_statistics(log)
     sims = [drive_statistics(cols) for cols in
-            simulate_like_runs([profile] * runs, log, seed=seed, geometry=geometry)]
+            simulate_like_runs([profile] * runs, log, seed=seed, geometry=geometry, angles=False)]
     out = {}
     for k, _, _ in METRICS:
         vals = [s[k] for s in sims]

@@ -218,10 +218,12 @@ def simulate_like(profile, log, seed: int = 0, vehicle: VehicleParams | None = N
 
 
 def simulate_like_runs(profiles, log, seed: int = 0, vehicle: VehicleParams | None = None,
-                       geometry: LogGeometry | None = None) -> list[dict]:
+                       geometry: LogGeometry | None = None, angles: bool = True) -> list[dict]:
     """:func:`simulate_like` for several profiles at once, one vehicle each in one fleet;
     the same profile given twice is two runs with their own noise streams. The first run is
-    the one :func:`simulate_like` gives for the same seed."""
+    the one :func:`simulate_like` gives for the same seed. ``angles=False`` leaves out the
+    near and far angle columns and the far distance (measuring them on every sample of
+    every run is most of the cost), and the offset is the fleet's own."""
     geo = geometry if geometry is not None else build_geometry(log)
     if not geo.segments:
         from nlk.plugin.errors import NLKError
@@ -233,7 +235,7 @@ def simulate_like_runs(profiles, log, seed: int = 0, vehicle: VehicleParams | No
     rate = geo.rate_hz
     rec = max(int(round(1.0 / (rate * dt))), 1) if rate <= 100 else 1
     res = run_windows(geo, windows, [load_profile(p) for p in profiles], vehicle=veh, seed=seed, dt_s=dt,
-                      record_every=rec)
+                      record_every=rec, angles=angles)
     return [_columns_like(geo, windows, res, j) for j in range(len(profiles))]
 
 
@@ -268,8 +270,9 @@ def _columns_like(geo: LogGeometry, windows, res, j: int) -> dict:
         parts["s_m"].append(s)
         parts["lateral_offset_m"].append(pick(o["d"]))
         parts["desired_offset_m"].append(pick(o["dstar"]))
-        parts["near_angle_rad"].append(pick(o["near"]))
-        parts["far_angle_rad"].append(pick(o["far"]))
-        parts["far_distance_m"].append(pick(o["fd"]))
+        if "near" in o:
+            parts["near_angle_rad"].append(pick(o["near"]))
+            parts["far_angle_rad"].append(pick(o["far"]))
+            parts["far_distance_m"].append(pick(o["fd"]))
         parts["sideslip_rad"].append(pick(o["beta"]))
-    return {k: np.concatenate(v) for k, v in parts.items()}
+    return {k: np.concatenate(v) for k, v in parts.items() if v}

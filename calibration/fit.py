@@ -28,8 +28,10 @@ Method (research notes §4: calibrate by output error, report free-run fit):
    drive any SUMO scenario, and every loader refuses a loop that diverges); a solver that
    still ends outside is pulled back toward its start.
 4. The steering ratio is taken from the sidecar, else estimated from the log (steering
-   wheel vs. the front wheel angle the yaw rate needs, in curves). The motor-noise level
-   is estimated from the steering residual of the fitted model.
+   wheel vs. the front wheel angle the yaw rate needs, in curves). The motor-noise and
+   wander levels come from the fitted model's residuals in the windows
+   (:func:`estimate_noise`), then levels and time constants are fitted to the whole logs'
+   spread and steering reversals (:func:`scale_noise_to_drive`).
 5. Match % (seed eq. 37) with L1 and L2 norms on the validation windows, in free run
    over each whole window.
 """
@@ -370,109 +372,139 @@ def estimate_noise(parts, profile: Profile, det: Evaluation | None = None, seeds
             "relative_misfit": float(rn / np.sqrt(bins.sum()))}
 
 
-#: Statistics whose variance the noise levels are scaled to match over whole logs
-#: (:func:`scale_noise_to_drive`): lateral offset on the straights (SDLP squared), steering
-#: wheel angle on the straights, steering wheel angle in the taking phase of each curve.
-DRIVE_MOMENTS = ("offset on straights", "steering on straights", "steering in curves")
-#: Noise runs per source in :func:`scale_noise_to_drive`.
-DRIVE_SEEDS = 3
+#: Statistics of a whole drive that the noise levels are fitted to (:func:`scale_noise_to_drive`):
+#: three variances (lateral offset on the straights, i.e. SDLP squared; steering wheel angle
+#: on the straights; steering wheel angle in the taking phase of each curve, averaged over the
+#: curves) and the two steering reversal rates of SAE J2944 (3 deg at 0.6 Hz, 0.1 deg at 2 Hz).
+DRIVE_STATISTICS = ("offset variance on straights", "steering variance on straights",
+                    "steering variance in curves", "large reversals per minute", "small reversals per minute")
+#: Noise runs per unit source in :func:`scale_noise_to_drive`.
+DRIVE_SEEDS = 2
 
 
-def _drive_moments(geo: LogGeometry, d: np.ndarray, sw: np.ndarray) -> np.ndarray:
-    """The :data:`DRIVE_MOMENTS` of one drive at the log's rows (NaN where not driven):
-    variance of the offset and of the steering over the straight rows, mean over curves of
-    the steering's variance in the taking phase."""
+def _drive_statistics(geo: LogGeometry, d: np.ndarray, sw: np.ndarray, rates: bool = True) -> np.ndarray:
+    """The :data:`DRIVE_STATISTICS` of one drive at the log's rows (NaN where not driven;
+    ``rates=False``: the reversal rates are NaN, not computed)."""
+    from . import reversals
     from .roadlog import curve_phases, straight_rows
 
+    out = np.full(len(DRIVE_STATISTICS), math.nan)
     sr = straight_rows(geo)
     sr = sr[np.isfinite(d[sr]) & np.isfinite(sw[sr])]
+    if sr.size >= 10:
+        out[0], out[1] = np.var(d[sr]), np.var(sw[sr])
     curves = [curve_phases(geo, c)["taking"] for c in geo.curves]
     curves = [r[np.isfinite(sw[r])] for r in curves]
     curves = [r for r in curves if r.size > 10]
-    v_curve = float(np.mean([np.var(sw[r]) for r in curves])) if curves else math.nan
-    if sr.size < 10:
-        return np.array([math.nan, math.nan, v_curve])
-    return np.array([np.var(d[sr]), np.var(sw[sr]), v_curve])
+    if curves:
+        out[2] = float(np.mean([np.var(sw[r]) for r in curves]))
+    if rates:
+        counts, minutes = np.zeros(2), 0.0
+        for sg in geo.segments:
+            x = sw[sg.start:sg.stop]
+            x = x[np.isfinite(x)]
+            if x.size < 16:
+                continue
+            counts += [reversals.reversal_count(x, geo.rate_hz, *reversals.LARGE),
+                       reversals.reversal_count(x, geo.rate_hz, *reversals.SMALL)]
+            minutes += x.size / geo.rate_hz / 60.0
+        if minutes > 0:
+            out[3:] = counts / minutes
+    return out
 
 
-def _simulated_moments(parts, profiles, seed: int) -> np.ndarray:
-    """:func:`_drive_moments` of every profile driven over every log (``simulate_like``),
-    pooled over the logs weighted by their rows: shape (len(profiles), 3)."""
+def _pooled(parts, per_part) -> np.ndarray:
+    """Row-weighted mean over the logs of ``per_part(part)`` (arrays, NaN-aware)."""
+    tot, wsum = 0.0, 0.0
+    for pt in parts:
+        if not pt.geo.segments:
+            continue
+        v = np.asarray(per_part(pt), float)
+        n = len(pt.geo.s)
+        ok = np.isfinite(v)
+        tot = tot + np.where(ok, v, 0.0) * n
+        wsum = wsum + ok * n
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.asarray(tot / wsum, float)
+
+
+def _simulated_statistics(parts, profiles, seed: int, rates: bool) -> np.ndarray:
+    """:func:`_drive_statistics` of every profile driven over every log (one fleet per log,
+    :func:`~.closedloop.simulate_like_runs`), pooled over the logs: shape (len(profiles), 5)."""
     from .closedloop import simulate_like_runs
 
-    tot, wsum = np.zeros((len(profiles), len(DRIVE_MOMENTS))), np.zeros(len(DRIVE_MOMENTS))
-    for pt in parts:
+    def per_part(pt):
         geo = pt.geo
-        if not geo.segments:
-            continue
         idx = np.concatenate([np.arange(sg.start, sg.stop) for sg in geo.segments])
-        runs = simulate_like_runs(profiles, None, seed=seed, vehicle=pt.vehicle, geometry=geo)
-        n = len(geo.s)
-        for j, cols in enumerate(runs):
-            d, sw = np.full(n, np.nan), np.full(n, np.nan)
-            d[idx[:len(cols["lateral_offset_m"])]] = cols["lateral_offset_m"]
-            sw[idx[:len(cols["steering_wheel_deg"])]] = cols["steering_wheel_deg"]
-            m = _drive_moments(geo, d, sw)
-            ok = np.isfinite(m)
-            tot[j, ok] += m[ok] * n
-            if j == 0:
-                wsum[ok] += n
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return tot / wsum
+        out = []
+        for cols in simulate_like_runs(profiles, None, seed=seed, vehicle=pt.vehicle, geometry=geo, angles=False):
+            d, sw = np.full(len(geo.s), np.nan), np.full(len(geo.s), np.nan)
+            d[idx] = cols["lateral_offset_m"]
+            sw[idx] = cols["steering_wheel_deg"]
+            out.append(_drive_statistics(geo, d, sw, rates))
+        return out
+
+    return _pooled(parts, per_part)
 
 
-def _recorded_moments(parts) -> np.ndarray:
-    tot, wsum = np.zeros(len(DRIVE_MOMENTS)), np.zeros(len(DRIVE_MOMENTS))
-    for pt in parts:
-        geo = pt.geo
-        if not geo.segments:
-            continue
-        m = _drive_moments(geo, geo.d, geo.cols["steering_wheel_deg"])
-        ok = np.isfinite(m)
-        tot[ok] += m[ok] * len(geo.s)
-        wsum[ok] += len(geo.s)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return tot / wsum
-
-
-def scale_noise_to_drive(parts, profile: Profile, nz: dict, seeds: int = DRIVE_SEEDS, seed: int = 0) -> dict:
-    """Motor-noise and wander levels that make ``profile`` drive the logs with their spread.
+def scale_noise_to_drive(parts, profile: Profile, nz: dict, seeds: int = DRIVE_SEEDS, seed: int = 0,
+                         motor_times_s=MOTOR_TIMES_S, wander_times_s=WANDER_TIMES_S) -> dict:
+    """Motor-noise and wander levels and time constants that make ``profile`` drive the logs
+    as they were driven: their spread and their steering reversals.
 
     :func:`estimate_noise` matches residual power in 40 s free-run windows, where a slow
     deviation has no time to build up and the sources the model lacks (perception noise,
     inattention) are split by their spectra: measured on the samples, the profile then drove
     with 0.6 of the log's SDLP. Here the profile is driven over each whole log
-    (:func:`~.closedloop.simulate_like_runs`) noise-free, with unit motor noise (1 deg,
-    ``nz``'s time constant) and with unit wander (0.1 m, ``nz``'s time constant), ``seeds``
-    runs each in one fleet. The loop being close to linear, each of the
-    :data:`DRIVE_MOMENTS` is the noise-free value plus ``a`` times the motor run's increase
-    plus ``b`` times the wander run's; non-negative least squares on the relative errors
-    against the log's moments gives ``a = std_motor^2`` and ``b = (std_wander / 0.1)^2``.
-    The time constants stay ``nz``'s. Returns ``nz`` with the new levels, the old ones as
-    ``band_noise_std_deg`` / ``band_wander_std_m`` and ``drive_misfit`` (relative rms).
+    (:func:`~.closedloop.simulate_like_runs`, one fleet): noise-free, with unit motor noise
+    (1 deg) at every time constant of ``motor_times_s`` and with unit wander (0.1 m) at every
+    one of ``wander_times_s``, ``seeds`` runs each. The loop being close to linear, each of
+    the three variances of :data:`DRIVE_STATISTICS` is the noise-free value plus ``a`` times
+    the motor run's increase plus ``b`` times the wander run's; for every pair of time
+    constants non-negative least squares on the relative errors against the log gives
+    ``a = std_motor^2`` and ``b = (std_wander / 0.1)^2``. Every pair's profile is then driven
+    once more (one fleet, all pairs) and the pair whose five statistics (the variances and
+    the reversal rates, relative errors) are closest to the log's wins.
+
+    Returns ``nz`` with the levels and time constants found, ``nz``'s own levels and times as
+    ``band_*``, and ``drive_misfit`` (relative rms error over the five statistics; NaN and the
+    band levels kept when the logs have too little straight road or curve).
     """
     from scipy.optimize import nnls
 
-    quiet = make_profile(profile, (), ())
-    motor = make_profile(profile, (), (), noise={"noise_std_deg": 1.0, "noise_time_s": nz["noise_time_s"],
-                                                 "wander_std_m": 0.0})
-    wander = make_profile(profile, (), (), noise={"noise_std_deg": 0.0, "wander_std_m": 0.1,
-                                                  "wander_time_s": nz["wander_time_s"]})
     k = max(int(seeds), 1)
-    m = _simulated_moments(parts, [quiet] + [motor] * k + [wander] * k, seed)
-    obs = _recorded_moments(parts)
+    units = [make_profile(profile, (), ())]
+    for tm in motor_times_s:
+        units += [make_profile(profile, (), (), noise={"noise_std_deg": 1.0, "noise_time_s": tm,
+                                                       "wander_std_m": 0.0})] * k
+    for tw in wander_times_s:
+        units += [make_profile(profile, (), (), noise={"noise_std_deg": 0.0, "wander_std_m": 0.1,
+                                                       "wander_time_s": tw})] * k
+    m = _simulated_statistics(parts, units, seed, rates=False)[:, :3]
+    obs = _pooled(parts, lambda pt: _drive_statistics(pt.geo, pt.geo.d, pt.geo.cols["steering_wheel_deg"]))
+    out = dict(nz, band_noise_std_deg=nz["noise_std_deg"], band_noise_time_s=nz["noise_time_s"],
+               band_wander_std_m=nz["wander_std_m"], band_wander_time_s=nz["wander_time_s"])
     base = m[0]
-    dm = np.mean(m[1:1 + k], axis=0) - base
-    dw = np.mean(m[1 + k:], axis=0) - base
-    ok = np.isfinite(obs) & np.isfinite(base) & np.isfinite(dm) & np.isfinite(dw) & (obs > 0)
-    out = dict(nz, band_noise_std_deg=nz["noise_std_deg"], band_wander_std_m=nz["wander_std_m"])
+    nm = len(motor_times_s)
+    dm = [np.mean(m[1 + i * k:1 + (i + 1) * k], axis=0) - base for i in range(nm)]
+    dw = [np.mean(m[1 + (nm + j) * k:1 + (nm + j + 1) * k], axis=0) - base for j in range(len(wander_times_s))]
+    ok = np.isfinite(obs[:3]) & np.isfinite(base) & (obs[:3] > 0)
     if ok.sum() < 2:
-        out["drive_misfit"] = math.nan      # too little straight road or curve: keep the band levels
+        out["drive_misfit"] = math.nan
         return out
-    A = np.column_stack([dm[ok], dw[ok]]) / obs[ok, None]
-    coef, rn = nnls(A, (obs[ok] - base[ok]) / obs[ok])
-    out.update(noise_std_deg=float(min(np.sqrt(coef[0]), 30.0)), wander_std_m=float(min(np.sqrt(coef[1]) * 0.1, 1.0)),
-               drive_misfit=float(rn / np.sqrt(ok.sum())))
+    pairs = []
+    for i, tm in enumerate(motor_times_s):
+        for j, tw in enumerate(wander_times_s):
+            A = np.column_stack([dm[i][ok], dw[j][ok]]) / obs[:3][ok, None]
+            coef, _ = nnls(A, (obs[:3][ok] - base[ok]) / obs[:3][ok])
+            pairs.append({"noise_std_deg": float(min(np.sqrt(coef[0]), 30.0)), "noise_time_s": float(tm),
+                          "wander_std_m": float(min(np.sqrt(coef[1]) * 0.1, 1.0)), "wander_time_s": float(tw)})
+    sims = _simulated_statistics(parts, [make_profile(profile, (), (), noise=q) for q in pairs], seed + 1, rates=True)
+    use = np.isfinite(obs) & (obs > 0)
+    with np.errstate(invalid="ignore"):
+        err = np.sqrt(np.nanmean(((sims[:, use] - obs[use]) / obs[use]) ** 2, axis=1))
+    best = int(np.nanargmin(err))
+    out.update(pairs[best], drive_misfit=float(err[best]))
     return out
 
 
@@ -681,7 +713,8 @@ def fit_profile(log, start: str | Profile | None = None, names=DEFAULT_FIT, geom
     t1 = time.perf_counter()
     if noise:
         nz = scale_noise_to_drive(parts, prof0, estimate_noise(parts, prof0))
-        n_eval[0] += 2 * (len(MOTOR_TIMES_S) + len(WANDER_TIMES_S)) + 1 + 2 * DRIVE_SEEDS
+        nmw = len(MOTOR_TIMES_S) + len(WANDER_TIMES_S)
+        n_eval[0] += 2 * nmw + 1 + DRIVE_SEEDS * nmw + len(MOTOR_TIMES_S) * len(WANDER_TIMES_S)
     else:
         nz = {"noise_std_deg": 0.0, "noise_time_s": base.driver.noise_time_s, "wander_std_m": 0.0,
               "wander_time_s": base.driver.wander_time_s}
