@@ -127,8 +127,10 @@ def calibrate(logs, out=None, report_dir=None, name: str | None = None, say=prin
         "curves": {"estimation": res.n_estimation, "validation": res.n_validation},
         "steering_ratio": {n: {"value": v["steering_ratio"], "source": v["steering_ratio_source"]}
                            for n, v in res.per_log.items()},
-        "noise": {**res.noise, "source": "moment matching of the residual spectra (nlk.calibration.fit."
-                                         "estimate_noise)"},
+        "noise": {**res.noise, "source": "levels and time constants fitted to the logs' spread and steering "
+                                         "reversals driven over each whole log (nlk.calibration.fit."
+                                         "scale_noise_to_drive); band_*: the first estimate, from the residual "
+                                         "spectra in the fit's windows (nlk.calibration.fit.estimate_noise)"},
         "behaviour_per_log": behaviour,
         "behaviour_method": f"the fitted profile with its noise driven {behaviour_runs} times over each log's "
                             "road and speed (nlk.calibration.behaviour); log value vs the runs' mean and sd",

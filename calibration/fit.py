@@ -382,10 +382,12 @@ DRIVE_STATISTICS = ("offset variance on straights", "steering variance on straig
 DRIVE_SEEDS = 2
 
 
-def _drive_statistics(geo: LogGeometry, d: np.ndarray, sw: np.ndarray, rates: bool = True) -> np.ndarray:
+def _noise_statistics(geo: LogGeometry, d: np.ndarray, sw: np.ndarray, rates: bool = True) -> np.ndarray:
     """The :data:`DRIVE_STATISTICS` of one drive at the log's rows (NaN where not driven;
-    ``rates=False``: the reversal rates are NaN, not computed)."""
+    ``rates=False``: the reversal rates are NaN, not computed). The rates are those of
+    ``nlk analyze`` (:func:`~.analysis.segments_reversal_rate`)."""
     from . import reversals
+    from .analysis import segments_reversal_rate
     from .roadlog import curve_phases, straight_rows
 
     out = np.full(len(DRIVE_STATISTICS), math.nan)
@@ -399,17 +401,7 @@ def _drive_statistics(geo: LogGeometry, d: np.ndarray, sw: np.ndarray, rates: bo
     if curves:
         out[2] = float(np.mean([np.var(sw[r]) for r in curves]))
     if rates:
-        counts, minutes = np.zeros(2), 0.0
-        for sg in geo.segments:
-            x = sw[sg.start:sg.stop]
-            x = x[np.isfinite(x)]
-            if x.size < 16:
-                continue
-            counts += [reversals.reversal_count(x, geo.rate_hz, *reversals.LARGE),
-                       reversals.reversal_count(x, geo.rate_hz, *reversals.SMALL)]
-            minutes += x.size / geo.rate_hz / 60.0
-        if minutes > 0:
-            out[3:] = counts / minutes
+        out[3:] = [segments_reversal_rate(geo, sw, *reversals.LARGE), segments_reversal_rate(geo, sw, *reversals.SMALL)]
     return out
 
 
@@ -429,7 +421,7 @@ def _pooled(parts, per_part) -> np.ndarray:
 
 
 def _simulated_statistics(parts, profiles, seed: int, rates: bool) -> np.ndarray:
-    """:func:`_drive_statistics` of every profile driven over every log (one fleet per log,
+    """:func:`_noise_statistics` of every profile driven over every log (one fleet per log,
     :func:`~.closedloop.simulate_like_runs`), pooled over the logs: shape (len(profiles), 5)."""
     from .closedloop import simulate_like_runs
 
@@ -441,7 +433,7 @@ def _simulated_statistics(parts, profiles, seed: int, rates: bool) -> np.ndarray
             d, sw = np.full(len(geo.s), np.nan), np.full(len(geo.s), np.nan)
             d[idx] = cols["lateral_offset_m"]
             sw[idx] = cols["steering_wheel_deg"]
-            out.append(_drive_statistics(geo, d, sw, rates))
+            out.append(_noise_statistics(geo, d, sw, rates))
         return out
 
     return _pooled(parts, per_part)
@@ -481,7 +473,7 @@ def scale_noise_to_drive(parts, profile: Profile, nz: dict, seeds: int = DRIVE_S
         units += [make_profile(profile, (), (), noise={"noise_std_deg": 0.0, "wander_std_m": 0.1,
                                                        "wander_time_s": tw})] * k
     m = _simulated_statistics(parts, units, seed, rates=False)[:, :3]
-    obs = _pooled(parts, lambda pt: _drive_statistics(pt.geo, pt.geo.d, pt.geo.cols["steering_wheel_deg"]))
+    obs = _pooled(parts, lambda pt: _noise_statistics(pt.geo, pt.geo.d, pt.geo.cols["steering_wheel_deg"]))
     out = dict(nz, band_noise_std_deg=nz["noise_std_deg"], band_noise_time_s=nz["noise_time_s"],
                band_wander_std_m=nz["wander_std_m"], band_wander_time_s=nz["wander_time_s"])
     base = m[0]

@@ -154,15 +154,20 @@ def slowest_decay_per_s(driver: DriverParams, vehicle: VehicleParams | None = No
 
 
 @functools.lru_cache(maxsize=4096)
+def _largest_real_at(driver: DriverParams, vehicle: VehicleParams, speed_mps: float) -> float:
+    """The largest real part of the loop's poles at one speed (1/s)."""
+    return float(np.max(closed_loop_poles(driver, vehicle, speed_mps).real))
+
+
 def _largest_real(driver: DriverParams, vehicle: VehicleParams, speeds: tuple) -> float:
-    return max(float(np.max(closed_loop_poles(driver, vehicle, v).real)) for v in speeds)
+    return max(_largest_real_at(driver, vehicle, v) for v in speeds)
 
 
 @functools.lru_cache(maxsize=256)
 def _worst_pole(driver: DriverParams, vehicle: VehicleParams, speeds: tuple):
     worst = -np.inf
     for v in speeds:
-        re = float(np.max(closed_loop_poles(driver, vehicle, v).real))
+        re = _largest_real_at(driver, vehicle, v)
         if re >= 0.0:
             return re, v
         worst = max(worst, re)

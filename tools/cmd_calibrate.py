@@ -11,7 +11,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--name", help="profile name (default: the output file's stem)")
     p.add_argument("--max-iterations", type=int, default=8, metavar="N",
                    help="largest number of trust-region iterations of the closed-loop fit (default 8)")
-    p.add_argument("--behaviour-runs", type=int, default=5, metavar="N",
+    p.add_argument("--behaviour-runs", type=int, default=None, metavar="N",
                    help="noise realisations of the fitted profile driven over each log's road to compare its "
                         "SDLP, reversal rates and curve statistics with the log (default 5; 0: skip)")
     p.set_defaults(func=run)
@@ -24,10 +24,13 @@ def run(args) -> int:
         from nlk.plugin.errors import NLKError
 
         raise NLKError(f"--max-iterations must be at least 1, got {args.max_iterations}")
-    if args.behaviour_runs < 0:
-        from nlk.plugin.errors import NLKError
+    extra = {}
+    if args.behaviour_runs is not None:
+        if args.behaviour_runs < 0:
+            from nlk.plugin.errors import NLKError
 
-        raise NLKError(f"--behaviour-runs must be 0 or more, got {args.behaviour_runs}")
+            raise NLKError(f"--behaviour-runs must be 0 or more, got {args.behaviour_runs}")
+        extra["behaviour_runs"] = args.behaviour_runs       # else the library's default
     calibrate(args.logs, out=args.output, report_dir=args.report, name=args.name, max_nfev=args.max_iterations,
-              behaviour_runs=args.behaviour_runs)
+              **extra)
     return 0
