@@ -10,7 +10,7 @@ operations only. No SUMO module is imported here.
 from __future__ import annotations
 
 import threading
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -44,6 +44,18 @@ def _rows_kept(n: int, removed) -> np.ndarray:
     keep = np.ones(n, bool)
     keep[np.asarray(removed, int)] = False
     return keep.nonzero()[0]
+
+
+class HeldState(NamedTuple):
+    """The moving state of some vehicles of a :class:`Fleet` (:meth:`Fleet.held_state`)."""
+
+    idx: np.ndarray
+    fleet: np.ndarray
+    speed: np.ndarray
+    driver: np.ndarray
+    vehicle: np.ndarray
+    table: np.ndarray | None
+    angles: dict | None
 
 
 @with_columns
@@ -462,6 +474,29 @@ class Fleet:
         for _ in range(steps):
             self._step_numpy(v)
         return ok & self.healthy() if health else None
+
+    def held_state(self, idx) -> "HeldState":
+        """A copy of the moving state of vehicles ``idx`` (pose, lateral state, steering and the
+        driver's integral and noises, the last perception), for :meth:`restore_state`."""
+        idx = np.asarray(idx, int)
+        table = self.angles is not None and self.angles is getattr(self, "_ang_view", None)
+        angles = None if self.angles is None or table else {k: v[idx].copy() for k, v in vars(self.angles).items()}
+        return HeldState(idx, self._state[idx], self._speed[idx], self.driver._state[idx], self.vehicle._state[idx],
+                         self._ang[idx] if table else None, angles)
+
+    def restore_state(self, held: "HeldState") -> None:
+        """Put back the state that :meth:`held_state` copied (rows as they were then): a
+        stopped driver holds the wheel, so its vehicle waits in the state it stopped in. Their
+        delay lines hold their current errors, as after :meth:`place`."""
+        i = held.idx
+        self._state[i], self._speed[i] = held.fleet, held.speed
+        self.driver._state[i], self.vehicle._state[i] = held.driver, held.vehicle
+        if held.table is not None:
+            self._ang[i] = held.table
+        elif held.angles is not None:
+            for k, v in held.angles.items():
+                getattr(self.angles, k)[i] = v
+        self.driver._buf[i] = np.column_stack([self.e_near[i], self.e_far[i], self.feedforward[i]])[:, None]
 
     def move_front_to(self, line, s_m, front_to_cg_m, max_shift_m: float = np.inf):
         """Move each vehicle along its own line so that its front bumper projects to arc length

@@ -98,6 +98,35 @@ def test_advance_equals_single_steps():
     assert np.array_equal(one.s_m, block.s_m)
 
 
+@pytest.mark.parametrize("kern", ["compiled", "numpy"])
+def test_held_vehicles_are_put_back_as_they_were(kern):
+    """held_state/restore_state (an ego waiting at a stop): the held rows' state, perception
+    and delay line are as before the steps, the other rows moved on."""
+    lines, a, b = make_two_lane_road()
+    f = _fleet(kern, lines, a, b)
+    v = np.full(f.n, 20.0)
+    f.advance(v, 7)
+    rows = np.array([2, 5])
+    held = f.held_state(rows)
+    before = {(part, name): np.copy(getattr(f if part == "fleet" else getattr(f, part), name))
+              for part, names in STATE.items() for name in names}
+    angles = {k: np.copy(x) for k, x in vars(f.angles).items()}
+    f.advance(v, 25)
+    f.restore_state(held)
+    others = np.setdiff1d(np.arange(f.n), rows)
+    for (part, name), was in before.items():
+        now = getattr(f if part == "fleet" else getattr(f, part), name)
+        assert_allclose(now[rows], was[rows], rtol=0, atol=0, err_msg=f"{part}.{name}")
+    assert np.all(f.s_m[others] > before[("fleet", "s_m")][others] + 4.0)    # 0.25 s at 20 m/s
+    for k, x in vars(f.angles).items():
+        assert_allclose(x[rows], angles[k][rows], rtol=0, atol=0, err_msg=k)
+    line = f.driver._buf[rows]          # the delay line holds the current errors
+    assert_allclose(line, np.broadcast_to(np.column_stack([f.e_near[rows], f.e_far[rows], f.feedforward[rows]])[:, None],
+                                          line.shape), rtol=0, atol=0)
+    f.advance(v, 5)                     # and steps on from there
+    assert np.all(f.s_m[rows] > before[("fleet", "s_m")][rows] + 0.9)
+
+
 def test_thread_count_does_not_change_the_numbers(monkeypatch):
     lines, a, b = make_two_lane_road()
     runs = []

@@ -120,3 +120,19 @@ def test_summary_and_analysis_count_the_same():
     for log, want in ((_log(d1, li1), (0, 1)), (_log(d2, li2), (1, 1))):
         sm = analyze_log(log)["summary"]
         assert (sm["lane_departures"], sm["lane_changes"]) == want, sm
+
+
+def test_summary_takes_sdlp_and_tlc_outside_lane_changes():
+    """A lane change crosses the line on purpose: summary.csv's SDLP and minimum TLC are those
+    of the lane keeping around it (as ``nlk study`` takes them), not of the move across."""
+    d, li = _left_change()
+    wobble = 0.05 * np.sin(np.arange(len(d)) / RATE * 2 * np.pi / 4.0)
+    log = pd.DataFrame(_log(d + wobble, li))
+    row = next(r for r in summarize({"a": log}, {"a": "p"}) if r["curve"] == "all")
+    ev = lane_events(log.lateral_offset_m.values, W, lane_index=li, rate_hz=RATE)
+    keep = ~ev.changing
+    np.testing.assert_allclose(row["sdlp_m"], np.std(log.lateral_offset_m.values[keep], ddof=1), rtol=1e-9)
+    assert row["sdlp_m"] < 0.1                   # the whole drive's, with the change: about 0.6 m
+    assert np.std(log.lateral_offset_m.values, ddof=1) > 0.5
+    # the body is 0.85 m from either line in lane keeping and drifts at most 0.08 m/s: TLC of seconds
+    assert row["min_tlc_s"] > 5.0, row["min_tlc_s"]

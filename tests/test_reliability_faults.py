@@ -333,8 +333,8 @@ def _add_leaders(stop_s=None):
 
 
 def test_sumo_teleports_an_ego_stuck_in_a_jam(caplog):
-    """Both lanes blocked by stops, SUMO teleports the waiting ego (--time-to-teleport 10): handed back
-    once (stopped), the teleport itself adds no second warning, taken back once it moves."""
+    """Both lanes blocked by stops, SUMO teleports the waiting ego (--time-to-teleport 10): it
+    waits attached, is handed back once (teleported), taken back once it moves."""
     sim = _highway(egos={"a": "balanced"}, extra=["--time-to-teleport", "10"])
     teleported = []
     try:
@@ -348,19 +348,20 @@ def test_sumo_teleports_an_ego_stuck_in_a_jam(caplog):
     finally:
         sim.close()
     assert teleported, "the scenario did not make SUMO teleport the ego"
-    # handed back when it stopped behind the stops; the teleport of a vehicle left to SUMO adds
-    # nothing; taken back once it moves again
-    assert _life(ctrl, "a") == [("attach", None), ("handback", HandbackReason.STOPPED), ("retake", None)], \
+    # waiting behind the stops is no hand-back; the teleport is one; taken back once it moves
+    assert _life(ctrl, "a") == [("attach", None), ("handback", HandbackReason.TELEPORTED), ("retake", None)], \
         ctrl.events
     assert ctrl.egos == ["a"]
     assert _warnings_per_vehicle(caplog)["a"] == 1
 
 
 def test_jam_stops_the_ego_for_three_minutes(caplog):
-    """Leaders stop on both lanes for 180 s: the ego waits behind (handed back once), then is
-    taken back and drives on; no teleport, no collision, nothing non-finite to SUMO."""
+    """Leaders stop on both lanes for 180 s: the ego waits behind them attached (never handed
+    back), its steering wheel and offset still, then drives on from the state it stopped in (no
+    swerve); no teleport, no collision, nothing non-finite to SUMO."""
     sim = _highway(egos={"a": "aggressive"}, extra=["--time-to-teleport", "-1"])
     collisions = 0
+    rows = []
     try:
         _add_leaders()
         _add_egos(("a",), pos=(400.0,))
@@ -371,20 +372,37 @@ def test_jam_stops_the_ego_for_three_minutes(caplog):
                 nonlocal collisions
                 block(t)
                 collisions += libsumo.simulation.getCollidingVehiclesNumber()
+                ctrl = sim.ctrl
+                if "a" in ctrl.table.ids:
+                    i = ctrl.table.ids.index("a")
+                    rows.append((t, libsumo.vehicle.getSpeed("a"), float(ctrl.fleet.steering_wheel_deg[i]),
+                                 libsumo.vehicle.getLateralLanePosition("a")))
             sim.step_until(220.0, each)
             speed = libsumo.vehicle.getSpeed("a")
         ctrl = sim.ctrl
     finally:
         sim.close()
     assert sim.api.bad == [] and collisions == 0
-    assert _life(ctrl, "a") == [("attach", None), ("handback", HandbackReason.STOPPED), ("retake", None)], \
-        ctrl.events
+    assert _life(ctrl, "a") == [("attach", None)], ctrl.events
     assert ctrl.egos == ["a"]
-    ev = [e for e in ctrl.events if e.vehicle == "a"]
-    waited = max(e.time_s for e in ev if e.kind == "retake") - min(e.time_s for e in ev if e.kind == "handback")
-    assert waited > 150.0, ctrl.events          # it really stood for minutes
+    t, v, sw, lat = np.array(rows).T
+    still = v < ctrl.settings.stop_speed_mps
+    assert still.sum() * libsumo_step_s(t) > 150.0           # it really stood for minutes, steered by NLK
+    stood = np.flatnonzero(still)
+    assert np.ptp(sw[stood[0]:stood[-1] + 1][still[stood[0]:stood[-1] + 1]]) < 1e-9     # the wheel held
+    assert np.ptp(lat[stood[0]:stood[-1] + 1][still[stood[0]:stood[-1] + 1]]) < 0.01
+    after = slice(stood[-1] + 1, stood[-1] + 101)             # the first 10 s after it moved again
+    # a driver that kept steering while it stood (its integral and noises running) winds the
+    # wheel by 20-30 deg in three minutes and swerves by about a metre when it moves off
+    assert np.max(np.abs(sw[after])) < 10.0, sw[after]
+    assert np.max(np.abs(lat[after] - lat[stood[-1]])) < 0.6, lat[after]
     assert speed > 10.0
-    assert _warnings_per_vehicle(caplog)["a"] == 1
+    assert _warnings_per_vehicle(caplog).get("a", 0) == 0
+
+
+def libsumo_step_s(t) -> float:
+    """The step length of a run from its times (s)."""
+    return float(np.median(np.diff(t)))
 
 
 # ------------------------------------------------------------------------------ the road changes under the ego

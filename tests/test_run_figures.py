@@ -82,6 +82,24 @@ def test_many_egos_get_one_legend_entry_per_profile(tmp_path, captured):
         assert [ln.get_color() for ln in lines] == [colors.hex(p) for p in profiles]
 
 
+def test_legends_count_vehicles_not_logs(tmp_path, captured):
+    """Egos taken back after a hand-back have a log per stretch (``ID``, ``ID.2``): the legends
+    count the vehicles, and departures.png says how many logs its rows are."""
+    frames, prof_of, owner = {}, {}, {}
+    for i, (vid, logs, p) in enumerate((("a", 3, "balanced"), ("b", 2, "balanced"), ("c", 1, "cautious"),
+                                        ("d", 2, "cautious"))):
+        for k in range(1, logs + 1):
+            key = vid if k == 1 else f"{vid}.{k}"
+            frames[key], prof_of[key], owner[key] = _log(seed=10 * i + k), p, vid
+    figures.run_figures(frames, tmp_path, profiles=prof_of, rows=summ.summarize(frames, prof_of), owner=owner)
+    for fig in captured[:3]:
+        (texts,) = _legend_texts(fig)
+        assert texts == ["balanced, 2 egos", "cautious, 2 egos"], texts
+    dep = captured[3]
+    assert _legend_texts(dep)[0] == ["balanced, 2 egos", "cautious, 2 egos"]
+    assert dep.axes[1].get_ylabel() == "8 logs of 4 egos, by profile"
+
+
 def test_few_egos_are_named_in_the_legend(tmp_path, captured):
     frames = {"ego_a": _log(seed=1), "ego_b": _log(seed=2), "ego_c": _log(seed=3)}
     prof_of = {"ego_a": "aggressive", "ego_b": "aggressive", "ego_c": "cautious"}

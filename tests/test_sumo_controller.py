@@ -84,9 +84,9 @@ def test_example_listener_runs():
 
 
 def test_faults_hand_back_and_take_back(caplog):
-    """Removed, stopped, jumped and late egos: handed back with one warning each (the reason as
-    a HandbackReason), never a crash; the stopped and the jumped one are taken back, the late
-    one is taken over when it departs."""
+    """Removed, jumped and late egos: handed back with one warning each (the reason as a
+    HandbackReason), never a crash; the jumped one is taken back, the late one is taken over
+    when it departs; the stopped one waits attached (no hand-back, no warning)."""
     from nlk.plugin.sumo import HandbackReason as R
 
     cfg = str(test_highway_files()["config"])
@@ -124,19 +124,18 @@ def test_faults_hand_back_and_take_back(caplog):
             return [(e.kind, e.cause) for e in c.events if e.vehicle == v and e.kind != "lane_change"]
 
         assert life("a") == [("attach", None), ("handback", R.REMOVED)]
-        assert life("b") == [("attach", None), ("handback", R.STOPPED), ("retake", None)]
+        assert life("b") == [("attach", None)]
         assert life("c") == [("attach", None), ("handback", R.JUMPED), ("retake", None)]
         assert life("d") == [("late", None), ("attach", None)]
         late = next(e.time_s for e in c.events if e.vehicle == "d" and e.kind == "late")
         taken = next(e.time_s for e in c.events if e.vehicle == "d" and e.kind == "attach")
         assert late < taken
-        stopped = next(e for e in c.events if e.vehicle == "b" and e.kind == "handback")
-        assert stopped.reason == "stopped (speed 0.00 m/s)" and 8.0 < stopped.time_s < 14.0
         jumped = next(e for e in c.events if e.vehicle == "c" and e.kind == "handback")
         assert jumped.reason.startswith("SUMO position +") and jumped.time_s == pytest.approx(20.1)
         msgs = [r.getMessage() for r in caplog.records]
-        for v in "abcd":
+        for v in "acd":
             assert sum(f"vehicle {v}:" in m for m in msgs) == 1, (v, msgs)
+        assert not any("vehicle b:" in m for m in msgs), msgs
         assert sorted(c.egos) == ["b", "c", "d"]
     finally:
         if lid is not None:

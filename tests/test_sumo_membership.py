@@ -14,7 +14,6 @@ from nlk.plugin.sumo.settings import AdapterSettings
 
 def test_messages_are_built_from_the_reason():
     cases = {
-        R.STOPPED.handback(speed_mps=0.004): "stopped (speed 0.00 m/s)",
         R.JUMPED.handback(shift_m=809.46): "SUMO position +809.5 m from the model's",
         R.LEFT_LANE.handback(offset_m=5.04, width_m=4.0): "left its lane (+5.0 m from the centre of a 4.0 m lane)",
         R.JUNCTION_TURN.handback(turn=":B_0_0", radius_m=12.4):
@@ -34,7 +33,7 @@ def test_messages_are_built_from_the_reason():
         assert isinstance(hb, Handback) and hb.message == text, hb
     assert len({r.value for r in R}) == len(R)
     with pytest.raises(KeyError):
-        R.STOPPED.handback()                     # a template's field must be given
+        R.JUMPED.handback()                      # a template's field must be given
 
 
 class _Api:
@@ -61,7 +60,7 @@ def _membership(state):
 def test_retake_waits_for_sumo_s_own_change_only_after_no_room():
     ok = {"lane": "e_0", "speed": 30.0, "lat": 0.1, "changes": 0}
     state = {"needs_change": dict(ok, changes=-1), "beside": dict(ok, lat=0.9), "done": dict(ok),
-             "stopped_then": dict(ok, changes=-1, lat=0.9), "recent": dict(ok), "junction": dict(ok, lane=":j_0"),
+             "jumped_then": dict(ok, changes=-1, lat=0.9), "recent": dict(ok), "junction": dict(ok, lane=":j_0"),
              "slow": dict(ok, speed=1.0), "gone": dict(ok)}
     m = _membership(state)
     prof = m.profiles[0]
@@ -69,19 +68,19 @@ def test_retake_waits_for_sumo_s_own_change_only_after_no_room():
         m.handed[vid] = Handed(prof, R.NO_ROOM, 10.0)
     # the same SUMO state, another reason: not held back by the no-room rule (a reason decides,
     # not the wording: its message could say anything)
-    m.handed["stopped_then"] = Handed(prof, R.STOPPED, 10.0)
+    m.handed["jumped_then"] = Handed(prof, R.JUMPED, 10.0)
     m.handed["recent"] = Handed(prof, R.NO_ROOM, 19.5)
     del state["gone"]
     new_ids, new_prof = [], []
     m.retakes(20.0, new_ids, new_prof)
-    assert sorted(new_ids) == ["done", "stopped_then"] and new_prof == [prof, prof]
+    assert sorted(new_ids) == ["done", "jumped_then"] and new_prof == [prof, prof]
 
 
 def test_taken_is_a_retake_unless_it_only_waited_to_move():
     m = _membership({})
     prof = m.profiles[0]
     m.handed["a"] = Handed(prof, R.SLOW, 1.0)
-    m.handed["b"] = Handed(prof, R.STOPPED, 1.0)
+    m.handed["b"] = Handed(prof, R.JUMPED, 1.0)
     m.taken(["a", "b", "c"], 5.0)
     assert [(e.vehicle, e.kind) for e in m.events] == [("a", "attach"), ("b", "retake"), ("c", "attach")]
     assert m.handed == {}
@@ -91,14 +90,14 @@ def test_handed_back_warns_once_and_records_the_cause(caplog):
     m = _membership({"a": {}})
     prof = m.profiles[0]
     with caplog.at_level(logging.WARNING, logger="nlk.sumo"):
-        m.release("a", prof, R.STOPPED.handback(speed_mps=0.1), 3.0)
+        m.release("a", prof, R.JUMPED.handback(shift_m=12.0), 3.0)
         m.release("a", prof, R.REMOVED.handback(), 4.0)
         m.release("a", prof, R.ARRIVED.handback(), 5.0)
-    assert m.events == [Event(3.0, "a", "handback", "stopped (speed 0.10 m/s)", R.STOPPED),
+    assert m.events == [Event(3.0, "a", "handback", "SUMO position +12.0 m from the model's", R.JUMPED),
                         Event(4.0, "a", "handback", "removed from the simulation (by another client?)", R.REMOVED),
                         Event(5.0, "a", "arrived")]
     assert [r.getMessage() for r in caplog.records] == [
-        "NLK: vehicle a: stopped (speed 0.10 m/s): handed back to SUMO's lateral model"]
+        "NLK: vehicle a: SUMO position +12.0 m from the model's: handed back to SUMO's lateral model"]
 
 
 def test_a_lane_sequence_that_cannot_be_built_leaves_that_vehicle_to_sumo(caplog):

@@ -68,6 +68,8 @@ def run(args) -> int:
                        sumo_args=getattr(args, "passthrough", ()), end_s=args.end)
     scenario.print_summary(res["rows"])
     shots = f", {len(res['screenshots'])} screenshot(s)" if res["screenshots"] else ""
-    print(f"nlk run: wrote {len(res['logs'])} log(s), summary.csv and {len(res['figures'])} figure(s){shots} to "
+    n_logs = sum(len(paths) for paths in res["logs"].values())
+    print(f"nlk run: wrote {n_logs} log(s) of {len(res['logs'])} ego(s), summary.csv and {len(res['figures'])} "
+          f"figure(s){shots} to "
           f"{res['out']} (SUMO's warnings: {res['sumo_warnings'].name}; collisions: {res['collisions']})")
     return 0

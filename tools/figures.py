@@ -63,19 +63,30 @@ def _label(profile: str) -> str:
     return profile or "(profile unknown)"
 
 
-def _legend(ax, ids, profile_of, styles, few, loc="best") -> None:
-    """One entry per ego ("id (profile)") for a few egos, else one per profile ("profile, n egos")."""
+def _egos(n: int) -> str:
+    return f"{n} ego{'s' * (n != 1)}"
+
+
+def _vehicles_by_profile(ids, profile_of, owner) -> dict:
+    """Profile -> the vehicles (not logs: an ego taken back has a log per stretch) of logs ``ids``."""
+    out: dict = {}
+    for v in ids:
+        out.setdefault(profile_of.get(v, ""), set()).add(owner.get(v, v))
+    return out
+
+
+def _legend(ax, ids, profile_of, styles, few, owner, loc="best") -> None:
+    """One entry per log ("id (profile)") for a few, else one per profile ("profile, n egos",
+    counting vehicles)."""
     from matplotlib.lines import Line2D
 
     if few:
         handles = [Line2D([], [], color=styles[v]["color"], ls=styles[v]["ls"],
                           label=f"{v} ({_label(profile_of.get(v, ''))})") for v in ids]
     else:
-        count: dict = {}
-        for v in ids:
-            count[profile_of.get(v, "")] = count.get(profile_of.get(v, ""), 0) + 1
         handles = [Line2D([], [], color=styles[next(v for v in ids if profile_of.get(v, "") == p)]["color"],
-                          label=f"{_label(p)}, {n} ego{'s' * (n != 1)}") for p, n in count.items()]
+                          label=f"{_label(p)}, {_egos(len(veh))}")
+                   for p, veh in _vehicles_by_profile(ids, profile_of, owner).items()]
     ax.legend(handles=handles, loc=loc, fontsize="small")
 
 
@@ -91,24 +102,28 @@ def lane_departure_starts(df, room=None) -> np.ndarray:
     return np.flatnonzero(dep & ~np.concatenate([[False], dep[:-1]]))
 
 
-def _tlc_along(df) -> tuple[np.ndarray, np.ndarray]:
-    """(s, TLC) per sample of one log (m, s), as ``summary.csv`` takes it."""
-    return df["s_m"].to_numpy(float), summ.tlc_of(df)
+def _tlc_along(df, room=None) -> tuple[np.ndarray, np.ndarray]:
+    """(s, TLC) per sample of one log (m, s; TLC NaN in lane changes), as ``summary.csv`` takes it."""
+    return df["s_m"].to_numpy(float), summ.tlc_of(df, summ.lane_events_of(df, room))
 
 
-def departures_figure(frames: dict, profile_of: dict, colors: ProfileColors, rows=(), room=None, curves=None):
-    """The figure ``departures.png``: the minimum time to line crossing along the road, per
-    profile and :data:`TLC_BIN_M` of road (top), and where each ego's lane departures start
-    (bottom, one row per ego; the legend counts them from the ``all`` rows of ``summary.csv``)."""
+def departures_figure(frames: dict, profile_of: dict, colors: ProfileColors, rows=(), room=None, curves=None,
+                      owner=None):
+    """The figure ``departures.png``: the minimum time to line crossing outside lane changes
+    along the road, per profile and :data:`TLC_BIN_M` of road (top), and where each log's lane
+    departures start (bottom, one row per log; the legend counts them from the ``all`` rows of
+    ``summary.csv``). ``owner``: the vehicle of each log (default: the log's key)."""
     plt = _pyplot()
     ids = list(frames)
+    owner = dict(owner or {})
+    vehicles = _vehicles_by_profile(ids, profile_of, owner)
     fig, axs = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True, gridspec_kw={"height_ratios": [1.3, 1]})
     ax = axs[0]
     by_profile: dict = {}
     for vid in ids:
         by_profile.setdefault(profile_of.get(vid, ""), []).append(vid)
     for p, vids in by_profile.items():
-        s, tlc = (np.concatenate(a) for a in zip(*(_tlc_along(frames[v]) for v in vids)))
+        s, tlc = (np.concatenate(a) for a in zip(*(_tlc_along(frames[v], room) for v in vids)))
         ok = np.isfinite(s) & np.isfinite(tlc)
         if not ok.any():
             continue
@@ -117,7 +132,7 @@ def departures_figure(frames: dict, profile_of: dict, colors: ProfileColors, row
         bins, first = np.unique(b[order], return_index=True)
         lo = np.minimum.reduceat(tlc[ok][order], first)      # the least TLC in each bin
         ax.step((bins + 0.5) * TLC_BIN_M, lo, where="mid", color=colors.hex(p), lw=1.0,
-                label=f"{_label(p)}, {len(vids)} ego{'s' * (len(vids) != 1)}")
+                label=f"{_label(p)}, {_egos(len(vehicles[p]))}")
     ax.set_ylim(0.0, TLC_CAP_S * 1.02)
     ax.set_ylabel(f"minimum TLC per {TLC_BIN_M:g} m (s)")
     ax.set_title("Time to line crossing and lane departures along the road")
@@ -144,7 +159,9 @@ def departures_figure(frames: dict, profile_of: dict, colors: ProfileColors, row
         ax.set_yticks(range(len(order)), order, fontsize="small")
     else:
         ax.set_yticks([])
-        ax.set_ylabel(f"{len(order)} egos, by profile")
+        n_veh = len({owner.get(v, v) for v in order})
+        ax.set_ylabel(f"{_egos(n_veh)}, by profile" if n_veh == len(order)
+                      else f"{len(order)} logs of {_egos(n_veh)}, by profile")
     ax.set_xlabel("distance along the road (m)")
     for a in axs:
         for c in curves or ():
@@ -155,7 +172,7 @@ def departures_figure(frames: dict, profile_of: dict, colors: ProfileColors, row
 
 
 def run_figures(frames: dict, out_dir, curves=None, ref_line=None, profiles=None, colors=None, rows=(),
-                room=None) -> list:
+                room=None, owner=None) -> list:
     """Write track.png, offset.png, curve.png (the first of ``curves``), angles.png and
     departures.png of the egos' logs ``frames`` (id -> DataFrame) into ``out_dir``; returns
     the paths.
@@ -164,11 +181,14 @@ def run_figures(frames: dict, out_dir, curves=None, ref_line=None, profiles=None
     ``colors``: the run's :class:`~nlk.tools.colors.ProfileColors`); the legends name each
     ego for up to :data:`FEW_EGOS` egos, else each profile once. ``ref_line`` gives the lane
     width of the curve figure (default 4 m); ``rows`` are the run's ``summary.csv`` rows and
-    ``room`` the room beside its lanes (for the departures).
+    ``room`` the room beside its lanes (for the departures). ``owner`` maps each log's key to its
+    vehicle (an ego taken back after a hand-back has a log per stretch, ``ID`` and ``ID.2``;
+    :func:`nlk.tools.run.log_frames`); the legends count vehicles, default one per log.
     """
     plt = _pyplot()
     out = Path(out_dir)
     profile_of = dict(profiles or {})
+    owner = dict(owner or {})
     colors = colors or ProfileColors()
     ids = list(frames)
     styles, few = _styles(ids, profile_of, colors)
@@ -185,7 +205,7 @@ def run_figures(frames: dict, out_dir, curves=None, ref_line=None, profiles=None
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title("Track of the egos")
-    _legend(ax, ids, profile_of, styles, few)
+    _legend(ax, ids, profile_of, styles, few, owner)
     save(fig, "track.png")
 
     fig, ax = plt.subplots(figsize=(10, 4))
@@ -196,7 +216,7 @@ def run_figures(frames: dict, out_dir, curves=None, ref_line=None, profiles=None
     _xlim_to_logs(ax, frames)
     ax.set_xlabel("distance along the road (m)")
     ax.set_ylabel("lateral offset (m, + left)")
-    _legend(ax, ids, profile_of, styles, few)
+    _legend(ax, ids, profile_of, styles, few, owner)
     save(fig, "offset.png")
 
     if curves:
@@ -214,7 +234,7 @@ def run_figures(frames: dict, out_dir, curves=None, ref_line=None, profiles=None
         ax.set_title(f"Curve {c.index} ({c.direction}, R {c.radius_m:g} m): paths in the lane (star: apex)")
         ax.set_xlabel("distance along the road (m)")
         ax.set_ylabel("lateral offset (m, + left)")
-        _legend(ax, ids, profile_of, styles, few)
+        _legend(ax, ids, profile_of, styles, few, owner)
         save(fig, "curve.png")
 
     fig, axs = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
@@ -224,10 +244,10 @@ def run_figures(frames: dict, out_dir, curves=None, ref_line=None, profiles=None
     axs[0].set_ylabel("near angle (deg)")
     axs[1].set_ylabel("far angle (deg)")
     axs[1].set_xlabel("time (s)")
-    _legend(axs[0], ids, profile_of, styles, few)
+    _legend(axs[0], ids, profile_of, styles, few, owner)
     save(fig, "angles.png")
 
-    save(departures_figure(frames, profile_of, colors, rows, room, curves), "departures.png")
+    save(departures_figure(frames, profile_of, colors, rows, room, curves, owner), "departures.png")
     return paths
 
 

@@ -276,7 +276,8 @@ def _run(out, config, profiles, speed_mph, seed, duration_s, step_length_s, trac
     w.writeheader()
     w.writerows(rows)
     atomic_write(table, buf.getvalue())      # an interrupt leaves the old table or the new one
-    figs = run_figures(frames, out, curves, ref, profiles=prof_of, colors=colors, rows=rows, room=room) \
+    figs = run_figures(frames, out, curves, ref, profiles=prof_of, colors=colors, rows=rows, room=room,
+                       owner=owner) \
         if figures and frames else []
     return {"out": out, "logs": rec.files, "summary": table, "rows": rows, "figures": figs,
             "events": ctrl.events, "wall_s": wall, "controller": ctrl, "collisions": collisions,

@@ -5,12 +5,13 @@ and the lane-change decisions; the NLK :class:`~nlk.plugin.fleet.Fleet` owns the
 offset, heading error, yaw rate and sideslip. Each SUMO step (as a step listener):
 
 1. membership (:mod:`~nlk.plugin.sumo.membership`): departed vehicles that are egos are placed
-   in the Fleet in steady state at SUMO's position; arrived, teleporting, removed, stopped and
+   in the Fleet in steady state at SUMO's position; arrived, teleporting, removed and
    unfollowable egos are handed back to SUMO's own lateral model (one warning per vehicle,
    a :class:`HandbackReason` each) and taken back when they can be;
 2. read lane, lane position and speed of all egos (:mod:`~nlk.plugin.sumo.sumo_io`: getters
    under libsumo, subscriptions under TraCI);
-3. step the Fleet at its internal 100 Hz for ``step_length / 0.01`` sub-steps at SUMO's speed;
+3. step the Fleet at its internal 100 Hz for ``step_length / 0.01`` sub-steps at SUMO's speed
+   (stopped egos wait: their state is kept, see ``stop_speed_mps``);
 4. re-anchor (:mod:`~nlk.plugin.sumo.anchoring`): follow SUMO's lane, shift each model vehicle
    along its line so its front bumper sits at SUMO's lane position (keeping lateral offset and
    heading error), continue lines near their end (:meth:`Fleet.switch_line`);
@@ -235,7 +236,7 @@ class NLKController(StepListener):
     intent_hz = _setting("intent_hz", "Glances at SUMO's lane-change wishes per ego and second (Hz).")
     accept_headway_s = _setting("accept_headway_s", "Headway added to SUMO's secure gap (s).")
     lateral_tolerance_m = _setting("lateral_tolerance_m", "Smallest change of the offset written to SUMO (m).")
-    stop_speed = _setting("stop_speed_mps", "Below this speed an ego is handed back (m/s).")
+    stop_speed = _setting("stop_speed_mps", "Below this speed an ego waits: its model is not stepped (m/s).")
     resume_speed = _setting("resume_speed_mps", "From this speed a vehicle is taken (back) (m/s).")
 
     def close(self) -> None:
@@ -302,16 +303,11 @@ class NLKController(StepListener):
                 return
             lanes, pos, v = kept
             fleet = self.fleet
-        slow = v < settings.stop_speed_mps
-        if slow.any():
-            bad = np.flatnonzero(slow).tolist()
-            kept = self._drop(bad, [HandbackReason.STOPPED.handback(speed_mps=v[i]) for i in bad], t, lanes, pos, v)
-            if kept is None:
-                return
-            lanes, pos, v = kept
-            fleet = self.fleet
-        # 0) a model state that is not finite or not sane (a fault) is never placed: the
-        # kernel checks it before and after its steps
+        # 0) stopped egos (a queue, a red light) wait in the state they stopped in: their
+        # drivers hold the wheel, the model is not stepped (rows restored after the steps)
+        still = np.flatnonzero(v < settings.stop_speed_mps)
+        # a model state that is not finite or not sane (a fault) is never placed: the kernel
+        # checks it before and after its steps
         # 1) 100 Hz sub-steps from the model's time to SUMO's time
         tab.speed_mps = v.copy()
         dt_s = settings.dt_s
@@ -320,7 +316,10 @@ class NLKController(StepListener):
         t0 = self._t_model
         w0 = time.perf_counter()
         if rec is None:
+            held = fleet.held_state(still) if still.size else None
             ok = fleet.advance(v, nsub, health=True)
+            if held is not None:
+                fleet.restore_state(held)
         else:       # recorded 100 Hz rows: a sick ego is handed back before its first row
             sick = ~fleet.healthy()
             if sick.any():
@@ -328,8 +327,12 @@ class NLKController(StepListener):
                 if not tab.n:
                     return
                 fleet = self.fleet
+                still = np.flatnonzero(v < settings.stop_speed_mps)
+            held = fleet.held_state(still) if still.size else None
             for k in range(nsub):
                 fleet.step(v)
+                if held is not None:
+                    fleet.restore_state(held)
                 rec.collect(self, t0 + (k + 1) * dt_s)
             ok = fleet.healthy()
         self.counters["wall_core_s"] += time.perf_counter() - w0

@@ -104,12 +104,15 @@ class LaneChanges:
         tab, gaps, net, V, settings = self.table, self.gaps, self.net, self.api.vehicle, self.settings
         gaps.new_phase()
         start_idx, start_chain, start_dur, give_up, why = [], [], [], [], []
-        due = glance & (t >= tab.wish_after_s) & ~tab.changing
+        # a stopped ego waits (its model is not stepped): its lane change starts once it moves
+        moving = tab.speed_mps >= settings.stop_speed_mps
+        due = glance & (t >= tab.wish_after_s) & ~tab.changing & moving
         cand = due.nonzero()[0].tolist()
         ids, requests, since = tab.ids, self.requests, tab.tactical_since_s
         if requests:
             row_of = {v: i for i, v in enumerate(ids)}
-            cand = sorted(set(cand) | {row_of[v] for v in requests if v in row_of and not tab.changing[row_of[v]]})
+            cand = sorted(set(cand) | {row_of[v] for v in requests
+                                       if v in row_of and not tab.changing[row_of[v]] and moving[row_of[v]]})
             due_l = due.tolist()
             read, forget = None, []
         else:

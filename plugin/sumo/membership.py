@@ -33,7 +33,6 @@ class HandbackReason(enum.Enum):
     ARRIVED = "arrived"
     TELEPORTED = "teleported by SUMO"
     REMOVED = "removed from the simulation (by another client?)"
-    STOPPED = "stopped (speed {speed_mps:.2f} m/s)"
     MODEL_FAULT = "model state not finite or not sane (a fault in the model)"
     OFFSET_NOT_FINITE = "model lateral offset not finite"
     JUMPED = "SUMO position {shift_m:+.1f} m from the model's"

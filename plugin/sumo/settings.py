@@ -31,7 +31,9 @@ class AdapterSettings:
     lateral_tolerance_m : float
         Smallest change of the lateral offset written to SUMO (m; 0: every step).
     stop_speed_mps, resume_speed_mps : float
-        Below the first an ego is handed back (stopped); from the second it is taken (back) (m/s).
+        Below the first an ego waits in the state it stopped in (its driver holds the wheel, its
+        model is not stepped, no lane change starts); from the second a vehicle is taken (back)
+        (m/s).
     """
 
     seed: int = 0

@@ -27,8 +27,10 @@ MIN_CURVE_SAMPLES = 100
 
 def _row(df, tlc, mask, ev, veh_w=BODY_WIDTH_M):
     """The whole-drive or per-curve statistics of the rows ``mask`` of one log (``tlc``: the
-    log's time to line crossing per sample, s; ``ev``: its :class:`LaneEvents`)."""
-    d = df["lateral_offset_m"].values[mask]
+    log's time to line crossing per sample, s, NaN in lane changes; ``ev``: its
+    :class:`LaneEvents`). SDLP and the minimum TLC are taken outside lane changes (a driver
+    crossing the line on purpose is no lane-keeping error), as ``nlk study`` takes them."""
+    d = df["lateral_offset_m"].values[mask & ~ev.changing]
     sw = df["steering_wheel_deg"].values[mask]
     v = df["speed_mps"].values[mask]
     r = df["yaw_rate_radps"].values[mask]
@@ -64,11 +66,13 @@ def lane_events_of(df, room=None, veh_w=BODY_WIDTH_M):
                        lane_change=lc, left_room_m=lr, right_room_m=rr)
 
 
-def tlc_of(df, veh_w=BODY_WIDTH_M) -> np.ndarray:
-    """Time to line crossing (s) per sample of one log."""
+def tlc_of(df, ev, veh_w=BODY_WIDTH_M) -> np.ndarray:
+    """Time to line crossing (s) per sample of one log, NaN in its lane changes (``ev``: its
+    :class:`LaneEvents`, :func:`lane_events_of`)."""
     d = df["lateral_offset_m"].values
     speed = lateral_speed_mps(d, df["time_s"].values, df["lane_index"].values)
-    return time_to_line_crossing_s(d, speed, df["lane_width_m"].values, veh_w)
+    tlc = time_to_line_crossing_s(d, speed, df["lane_width_m"].values, veh_w)
+    return np.where(ev.changing, np.nan, tlc)
 
 
 def summarize(frames: dict, profiles: dict, curves=None, ref_line=None, room=None) -> list[dict]:
@@ -95,8 +99,8 @@ def summarize(frames: dict, profiles: dict, curves=None, ref_line=None, room=Non
     for vid, df in frames.items():
         s = df["s_m"].values
         sw = df["steering_wheel_deg"].values
-        tlc = tlc_of(df)
         ev = lane_events_of(df, room)
+        tlc = tlc_of(df, ev)
         base = {"ego": vid, "profile": profiles.get(vid, "")}
         for c in curves:
             m = c.mask(s)
