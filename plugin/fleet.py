@@ -73,8 +73,9 @@ class Fleet:
     keys : sequence of str, optional
         Stable vehicle keys (e.g. SUMO ids) naming each vehicle's random stream; default
         ``"0", "1", ...``. The same key and seed give the same noise whatever the fleet.
-    vehicle : VehicleParams, optional
-        Base vehicle (default: the seed's Table 2.2); profiles may override fields.
+    vehicle : VehicleParams or sequence of VehicleParams, optional
+        Base vehicle (default: the seed's Table 2.2); profiles may override fields. A sequence
+        gives each vehicle its own, as they are (e.g. its profile's vehicle with SUMO's body).
     seed : int
         Run seed.
     dt_s : float
@@ -123,7 +124,7 @@ class Fleet:
     inattentive = Column("_flags", FF_INATTENTIVE)
 
     def __init__(self, lines: RoadLines, profiles: Sequence[Profile | str], line_ids: Sequence[int],
-                 keys: Sequence[str] | None = None, vehicle: VehicleParams | None = None,
+                 keys: Sequence[str] | None = None, vehicle: VehicleParams | Sequence[VehicleParams] | None = None,
                  seed: int = 0, dt_s: float = 0.01, kernel: str = "compiled") -> None:
         if kernel not in KERNELS:
             raise ValueError(f"Fleet: kernel must be one of {', '.join(map(repr, KERNELS))}, got {kernel!r}")
@@ -144,7 +145,12 @@ class Fleet:
         self.keys = [str(i) for i in range(n)] if keys is None else [str(k) for k in keys]
         self.dt_s = float(dt_s)
         self.seed = int(seed)
-        self.vehicle_params = [p.vehicle(vehicle) for p in self.profiles]
+        if vehicle is None or isinstance(vehicle, VehicleParams):
+            self.vehicle_params = [p.vehicle(vehicle) for p in self.profiles]
+        else:       # each vehicle its own (its profile's overrides not applied)
+            self.vehicle_params = list(vehicle)
+            if len(self.vehicle_params) != n:
+                raise ValueError(f"Fleet: {len(self.vehicle_params)} vehicles' parameters for {n} vehicles")
         self.vehicle = VehicleFleet(self.vehicle_params, n, dt_s)
         vp = self.vehicle_params
         self.driver = DriverArray([p.driver for p in self.profiles],

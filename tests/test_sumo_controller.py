@@ -395,3 +395,47 @@ def test_settings_are_one_frozen_record_shared_by_the_parts():
     for f in dataclasses.fields(AdapterSettings):
         if f.name != "lateral_tolerance_m":
             assert sig[f.name].default == getattr(defaults, f.name), f.name
+
+
+def _drive_body(tmp_path, width_m, length_m):
+    """One aggressive ego "x" of a vType of that body on the test highway for 90 s; its log,
+    sidecar and vehicle parameters."""
+    import json
+
+    cfg = test_highway_files()["config"]
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log"])
+    lid = None
+    try:
+        libsumo.vehicletype.copy("ego75", "body")
+        libsumo.vehicletype.setWidth("body", width_m)
+        libsumo.vehicletype.setLength("body", length_m)
+        libsumo.vehicle.add("x", "highway", typeID="body", depart="0", departLane="0", departPos="100",
+                            departSpeed="max")
+        rec = LogRecorder(tmp_path / "logs", keep=True)
+        c = NLKController(libsumo, egos={"x": "aggressive"}, recorder=rec, seed=3)
+        lid = libsumo.addStepListener(c)
+        for _ in range(900):
+            libsumo.simulationStep()
+        vp, body = c.fleet.vehicle_params[0], float(c.table.body_width_m[0])
+        c.close()
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return rec.frames()["x"], json.loads((tmp_path / "logs" / "x.meta.json").read_text()), vp, body
+
+
+def test_an_ego_drives_with_sumo_s_body(tmp_path):
+    """An ego's body is SUMO's (its vType's width and length), not the profile's car: the same
+    ego (same id, seed and noise) as a 2.5 m wide truck cuts the test highway's curves less than
+    as a 1.8 m car, by about the half width it adds, its body reaching as far; the logs'
+    sidecars and the model say so."""
+    car, car_meta, car_vp, _ = _drive_body(tmp_path / "car", 1.8, 5.0)
+    truck, meta, vp, body = _drive_body(tmp_path / "truck", 2.5, 12.0)
+    assert (vp.width_m, vp.length_m, body) == (2.5, 12.0, 2.5) and car_vp.width_m == 1.8
+    assert meta["vehicle"]["width_m"] == 2.5 and meta["vehicle"]["length_m"] == 12.0
+    assert car_meta["vehicle"]["width_m"] == 1.8
+    cut = {k: float(np.max(np.abs(df.lateral_offset_m))) for k, df in (("car", car), ("truck", truck))}
+    assert cut["truck"] < cut["car"] - 0.2, cut      # the model with the profile's car: the same cut
+    reach = {"car": cut["car"] + 0.9, "truck": cut["truck"] + 1.25}
+    assert abs(reach["truck"] - reach["car"]) < 0.15, reach

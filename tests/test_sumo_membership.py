@@ -108,6 +108,7 @@ def test_a_lane_sequence_that_cannot_be_built_leaves_that_vehicle_to_sumo(caplog
     m = _membership(state)
     V = m.api.vehicle
     V.getLength = lambda vid: 4.5
+    V.getWidth = lambda vid: 1.8
     V.getLaneChangeMode = lambda vid: 1621
     V.setLaneChangeMode = lambda vid, mode: None
     chain = types.SimpleNamespace(starts=[0.0], factors=[1.0])

@@ -488,8 +488,8 @@ class NLKController(StepListener):
         _, _, ang = model_to_sumo(0.0, 0.0, h, 0.0)
         xc, yc, _ = sumo_to_model(xf, yf, ang, f2cg)
         s_c, d_c = lines.project(line_ids, xc, yc, s_hint=s_f - f2cg)
-        new = Fleet(lines, [a.profile for a in adm], line_ids, keys=ok_ids, seed=self.settings.seed,
-                    dt_s=self.settings.dt_s)
+        new = Fleet(lines, [a.profile for a in adm], line_ids, keys=ok_ids, vehicle=[a.vehicle for a in adm],
+                    seed=self.settings.seed, dt_s=self.settings.dt_s)
         # in the steady state of each profile on its path at SUMO's lateral position, the aim easing
         # from there to the preferred offset over a lane change's time
         new.place(s_c, d_c, 0.0, np.array(speeds), ease_s=self.settings.lane_change_s)
@@ -499,7 +499,7 @@ class NLKController(StepListener):
             self.fleet.extend(new)
         k = len(ok_ids)
         tab.append(k, ids=ok_ids, model_chain=chains, sumo_chain=chains, sumo_lane_id=[c.lanes[0] for c in chains],
-                   speed_mps=speeds, front_to_cg_m=f2cg, body_width_m=[a.profile.vehicle().width_m for a in adm],
+                   speed_mps=speeds, front_to_cg_m=f2cg, body_width_m=[a.vehicle.width_m for a in adm],
                    sumo_line=line_ids,
                    sumo_lane_start_m=[c.starts[0] for c in chains], sumo_lane_factor=[c.factors[0] for c in chains],
                    model_lane_to_m=[c.starts[1] if len(c.starts) > 1 else np.inf for c in chains],

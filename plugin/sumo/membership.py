@@ -9,6 +9,7 @@ made on the reason, never on the message.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import zlib
@@ -17,6 +18,7 @@ from typing import NamedTuple
 
 from ..errors import NLKError
 from ..profiles import Profile, load_profile
+from ..vehicle import VehicleParams
 from .frames import front_to_cg_m
 from .lane_change_policy import route_room
 from .lanes import LaneShapeFault
@@ -57,6 +59,16 @@ class HandbackReason(enum.Enum):
 
 #: Hand-backs logged at info level: their place is reported once, not each vehicle there.
 QUIET = frozenset({HandbackReason.SHARP_SHAPE})
+
+
+def sumo_body(vehicle: VehicleParams, width_m: float, length_m: float) -> VehicleParams:
+    """``vehicle`` with the body SUMO gives the vehicle (its vType's width and length, m,
+    within the parameters' ranges): the driver keeps that body in the lane. Its dynamics stay
+    the profile's vehicle."""
+    fields = {f.name: f for f in dataclasses.fields(VehicleParams)}
+    lo_w, hi_w = fields["width_m"].metadata["range"]
+    lo_l, hi_l = fields["length_m"].metadata["range"]
+    return vehicle.replace(width_m=min(max(float(width_m), lo_w), hi_w), length_m=min(max(float(length_m), lo_l), hi_l))
 
 
 class Handback(NamedTuple):
@@ -100,6 +112,7 @@ class Admitted(NamedTuple):
     d_front_m: float        # SUMO's lateral offset of the front bumper
     speed_mps: float
     front_to_cg_m: float
+    vehicle: VehicleParams  # its profile's vehicle with SUMO's body (width and length)
 
 
 class Membership:
@@ -213,6 +226,7 @@ class Membership:
                 sp = V.getSpeed(vid)
                 lat = V.getLateralLanePosition(vid)
                 length = V.getLength(vid)
+                width = V.getWidth(vid)
             except refused as exc:      # gone again (arrived at once, removed by another listener)
                 self.warn_once(vid, f"cannot be read ({exc}); left to SUMO")
                 continue
@@ -239,9 +253,9 @@ class Membership:
                 # leave that one vehicle to SUMO with a warning, never end the user's simulation.
                 self.handed_back(vid, prof, HandbackReason.NO_LANE_SEQUENCE.handback(lane=lane, error=exc), t)
                 continue
-            vp = prof.vehicle()
+            vp = sumo_body(prof.vehicle(), width, length)
             out.append(Admitted(vid, prof, ch, ch.starts[0] + p * ch.factors[0], lat, sp,
-                                float(front_to_cg_m(length, vp.cg_to_front_m, vp.cg_to_rear_m))))
+                                float(front_to_cg_m(length, vp.cg_to_front_m, vp.cg_to_rear_m)), vp))
             if self._lcmode.get(vid) is None:
                 self._lcmode[vid] = V.getLaneChangeMode(vid)
             V.setLaneChangeMode(vid, 0)

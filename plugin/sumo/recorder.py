@@ -87,7 +87,8 @@ class LogRecorder:
                                 "yaw_inertia_kgm2": vp.yaw_inertia_kgm2, "cg_to_front_m": vp.cg_to_front_m,
                                 "cg_to_rear_m": vp.cg_to_rear_m,
                                 "cornering_stiffness_front_npr": vp.cornering_stiffness_front_npr,
-                                "cornering_stiffness_rear_npr": vp.cornering_stiffness_rear_npr},
+                                "cornering_stiffness_rear_npr": vp.cornering_stiffness_rear_npr,
+                                "width_m": vp.width_m, "length_m": vp.length_m},
                     **self.meta}
             self._writers[vid] = LogWriter(self.out / name, COLUMNS, meta=meta)
             self.files.setdefault(vid, []).append(self.out / name)
