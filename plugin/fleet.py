@@ -37,6 +37,10 @@ KERNELS = ("compiled", "numpy")
 #: Half width of the search around an ``s_hint`` of :meth:`Fleet.change_line` (m): a
 #: distance along parallel lanes differs by at most the lane spacing times the turn angle.
 HINT_WINDOW_M = 50.0
+#: Shortest distance (m) over which a lane change (or the easing of a take-over) moves the aim
+#: across: at walking pace a person still steers across over some car lengths, not within one
+#: (a 6 s change at 0.6 m/s would be 3.6 m, a swerve at full lock).
+MIN_RAMP_M = 15.0
 
 
 def _rows_kept(n: int, removed) -> np.ndarray:
@@ -242,7 +246,7 @@ class Fleet:
             aim = self._aim_offset(s, None, self.driver.wander_m)
             self._extra_from = np.broadcast_to(np.asarray(d_m, float), (self.n,)) - aim
             self._extra_s0 = s + self._path_lead * v
-            self._extra_len = np.maximum(float(ease_s) * v, 1.0)
+            self._extra_len = np.maximum(float(ease_s) * v, MIN_RAMP_M)
         delta = self.set_state(s_m, d_m, dpsi_rad, speed_mps, yaw_rate_radps, steering_rad)
         self._tracked = False
         self._perceive(np.arange(self.n), self._speed)
@@ -299,8 +303,8 @@ class Fleet:
         """Switch vehicles to other lines (a lane change) and steer over smoothly.
 
         The offset relative to the new line is carried into the preferred path and removed
-        over ``duration_s``, so the driver steers across as a person would instead of
-        jumping to the new lane centre. ``s_hint`` (m on the new lines, within
+        over ``duration_s`` at the current speed (at least :data:`MIN_RAMP_M` of road), so the
+        driver steers across as a person would instead of jumping to the new lane centre. ``s_hint`` (m on the new lines, within
         ``HINT_WINDOW_M`` of the truth), when known, saves the global search for the vehicles'
         positions.
         """
@@ -320,7 +324,7 @@ class Fleet:
         self._extra_from[idx] = d - self.preferred_offset_at(s, idx)
         # the ramp starts where the driver's path preview looks now, so all of it is seen
         self._extra_s0[idx] = s + self._path_lead[idx] * self._speed[idx]
-        self._extra_len[idx] = np.maximum(float(duration_s) * self._speed[idx], 1.0)
+        self._extra_len[idx] = np.maximum(float(duration_s) * self._speed[idx], MIN_RAMP_M)
         if self.kernel == "compiled" and self.angles is not None:
             self._perceive_compiled(idx)
         else:

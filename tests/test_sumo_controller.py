@@ -439,3 +439,57 @@ def test_an_ego_drives_with_sumo_s_body(tmp_path):
     assert cut["truck"] < cut["car"] - 0.2, cut      # the model with the profile's car: the same cut
     reach = {"car": cut["car"] + 0.9, "truck": cut["truck"] + 1.25}
     assert abs(reach["truck"] - reach["car"]) < 0.15, reach
+
+
+def test_an_ego_creeping_to_the_end_of_its_acceleration_lane_is_merged_by_sumo(tmp_path):
+    """A broken-down car stands at the end of the acceleration lane and stopped cars block the
+    lane beside its last 80 m; the ego creeps up at walking pace. Once the room left is less
+    than a person's lane change needs at that pace (its ramp of at least ``MIN_RAMP_M``), it is
+    handed to SUMO (NO_ROOM), which merges it when the lane beside clears; NLK takes it back
+    after. (Counting the time alone, at least 1 m/s, it would wait behind the car for good.)"""
+    from nlk.plugin.fleet import MIN_RAMP_M
+    from nlk.plugin.sumo import HandbackReason as R
+
+    cfg = ramp_network(tmp_path)
+    (tmp_path / "ramp.rou.xml").write_text(
+        '<routes><vType id="car" vClass="passenger" sigma="0" maxSpeed="30"/>'
+        '<route id="merge" edges="onramp accel curve main2 main3"/><route id="wall" edges="accel curve main2 main3"/>'
+        '</routes>')
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn", "--time-to-teleport", "-1"])
+    lid = None
+    try:
+        end = libsumo.lane.getLength("accel_1")
+        for k in range(8):      # a wall of stopped cars beside the last 80 m of the acceleration lane
+            pos = end - 5.0 - 10.0 * k
+            libsumo.vehicle.add(f"w{k}", "wall", typeID="car", depart="0", departLane="1", departPos=str(pos),
+                                departSpeed="0")
+            libsumo.vehicle.setStop(f"w{k}", "accel", pos=pos + 0.5, laneIndex=1, duration=150.0)
+        libsumo.vehicle.add("broken", "wall", typeID="car", depart="0", departLane="0", departPos=str(end - 2.0),
+                            departSpeed="0")
+        libsumo.vehicle.setStop("broken", "accel", pos=end - 1.5, laneIndex=0, duration=150.0)
+        libsumo.vehicle.add("ego", "merge", typeID="car", depart="0", departSpeed="max")
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=1)
+        lid = libsumo.addStepListener(c)
+        collisions, edges, at_handback = 0, set(), None
+        for _ in range(3000):
+            libsumo.simulationStep()
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            if "ego" not in libsumo.vehicle.getIDList():
+                continue
+            edges.add(libsumo.vehicle.getRoadID("ego"))
+            if libsumo.vehicle.getLaneID("ego") == "accel_0" and libsumo.vehicle.getLanePosition("ego") > 120.0:
+                libsumo.vehicle.setMaxSpeed("ego", 1.0)        # creeping up to the car
+            elif libsumo.vehicle.getRoadID("ego") != "accel":
+                libsumo.vehicle.setMaxSpeed("ego", 30.0)
+            if at_handback is None and any(e.vehicle == "ego" and e.kind == "handback" for e in c.events):
+                at_handback = (libsumo.vehicle.getSpeed("ego"), end - libsumo.vehicle.getLanePosition("ego"))
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    life = [(e.kind, e.cause) for e in c.events if e.vehicle == "ego" and e.kind != "lane_change"]
+    assert life[:2] == [("attach", None), ("handback", R.NO_ROOM)], life
+    speed, room = at_handback
+    assert speed <= 1.05 and 5.0 < room < MIN_RAMP_M + 2.0, at_handback    # creeping, short of the car
+    assert ("retake", None) in life and ("arrived", None) in life, life
+    assert "main3" in edges and collisions == 0

@@ -87,6 +87,11 @@ def test_room_for_changes_shrinks_the_change_or_gives_up():
     r = P.room_for_changes(20.0, 0, 0.0, 1.0, 6.0, 3.0)
     assert r.speed_mps == 1.0 and r.changes == 1 and r.duration_s == 6.0
     assert P.room_for_changes(math.inf, 1, 30.0, 1.0, 6.0, 3.0).duration_s == 6.0
+    # standing near a lane's end: the time fits (1 m/s), the shortest ramp at walking pace does not
+    assert P.room_for_changes(20.0, 1, 0.0, 1.0, 6.0, 3.0, min_ramp_m=15.0).duration_s is not None
+    assert P.room_for_changes(12.0, 1, 0.0, 1.0, 6.0, 3.0).duration_s is not None
+    assert P.room_for_changes(12.0, 1, 0.0, 1.0, 6.0, 3.0, min_ramp_m=15.0).duration_s is None
+    assert P.room_for_changes(30.0, -2, 0.5, 1.0, 6.0, 3.0, min_ramp_m=15.0).duration_s is None   # < 2 x 16 + 1 m
 
 
 # ------------------------------------------------------------------------------ gaps

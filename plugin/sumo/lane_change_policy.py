@@ -157,15 +157,16 @@ def route_room(best_lanes, lane_id: str, pos_m: float) -> tuple:
 
 
 def room_for_changes(room_m: float, changes: int, speed_mps: float, lead_s: float, lane_change_s: float,
-                     min_lane_change_s: float) -> Room:
+                     min_lane_change_s: float, min_ramp_m: float = 0.0) -> Room:
     """How long each of ``changes`` strategic lane changes may take with ``room_m`` left at
-    ``speed_mps``: each needs the driver's preview lead ``lead_s`` plus its ramp, with 1 s of
-    margin before the lane's end; at most ``lane_change_s``, and no room (``duration_s``
-    None) when less than ``min_lane_change_s`` fits."""
+    ``speed_mps``: each needs the driver's preview lead ``lead_s`` plus its ramp (at least
+    ``min_ramp_m`` of road, :data:`nlk.plugin.fleet.MIN_RAMP_M`), with 1 s of margin before
+    the lane's end; at most ``lane_change_s``, and no room (``duration_s`` None) when less
+    than ``min_lane_change_s`` fits, or less than the shortest ramps at walking pace."""
     n = max(abs(changes), 1)
     v = max(float(speed_mps), 1.0)
     fit = (room_m / v - 1.0) / n - lead_s
-    if fit < min_lane_change_s:
+    if fit < min_lane_change_s or room_m < n * (lead_s * v + float(min_ramp_m)) + v:
         return Room(None, room_m, n, v)
     return Room(min(lane_change_s, fit), room_m, n, v)
 

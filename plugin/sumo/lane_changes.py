@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from .. import kernel
+from ..fleet import MIN_RAMP_M
 from .frames import model_to_sumo
 from .lane_change_policy import (GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR, ease_off, held_want, lane_busy,
                                  room_for_changes, route_room, when_blocked)
@@ -104,9 +105,11 @@ class LaneChanges:
         tab, gaps, net, V, settings = self.table, self.gaps, self.net, self.api.vehicle, self.settings
         gaps.new_phase()
         start_idx, start_chain, start_dur, give_up, why = [], [], [], [], []
-        # a stopped ego waits (its model is not stepped): its lane change starts once it moves
+        # a stopped ego waits (its model is not stepped): its lane change starts once it moves;
+        # one that the route needs off its lane with no room left for the change at walking
+        # pace is handed to SUMO, which merges it as it merges its own vehicles
         moving = tab.speed_mps >= settings.stop_speed_mps
-        due = glance & (t >= tab.wish_after_s) & ~tab.changing & moving
+        due = glance & (t >= tab.wish_after_s) & ~tab.changing
         cand = due.nonzero()[0].tolist()
         ids, requests, since = tab.ids, self.requests, tab.tactical_since_s
         if requests:
@@ -141,14 +144,14 @@ class LaneChanges:
             lead = float(fleet.profiles[i].path.lead_s)
             if strategic or blocked:
                 rem, n = route_room(self.reads.best_lanes(vid), lane_i, pos[i])
-                room = room_for_changes(rem, n, tab.speed_mps[i], lead, dur, settings.min_lane_change_s)
+                room = room_for_changes(rem, n, tab.speed_mps[i], lead, dur, settings.min_lane_change_s, MIN_RAMP_M)
                 if room.duration_s is None:
                     give_up.append(i)
                     why.append(HandbackReason.NO_ROOM.handback(room_m=room.room_m, changes=room.changes,
                                                                speed_mps=room.speed_mps))
                     continue
                 dur = room.duration_s
-            if not want:
+            if not want or not moving[i]:
                 continue
             target = net.neighbour(lane_i, want)
             if target is None:
