@@ -493,3 +493,52 @@ def test_an_ego_creeping_to_the_end_of_its_acceleration_lane_is_merged_by_sumo(t
     assert speed <= 1.05 and 5.0 < room < MIN_RAMP_M + 2.0, at_handback    # creeping, short of the car
     assert ("retake", None) in life and ("arrived", None) in life, life
     assert "main3" in edges and collisions == 0
+
+
+def _beside_a_car_moving_over(clear: bool, seed: int = 6):
+    """An ego (lane 0 of the test highway) and a SUMO car on lane 1 drive abreast at 25 m/s;
+    from 5 s on the car moves over, 10 s later its right side is 1.1 m over the line. Returns
+    the smallest lateral gap between their bodies while abreast (m), the collisions and the
+    controller."""
+    cfg = test_highway_files()["config"]
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn"])
+    lid = None
+    try:
+        libsumo.vehicle.add("car", "highway", typeID="ego75", depart="0", departLane="1", departPos="102",
+                            departSpeed="25")
+        libsumo.vehicle.add("ego", "highway", typeID="ego75", depart="0", departLane="0", departPos="100",
+                            departSpeed="25")
+        for v in ("car", "ego"):
+            libsumo.vehicle.setMaxSpeed(v, 25.0)
+        libsumo.vehicle.setLaneChangeMode("car", 0)
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=seed)
+        if not clear:
+            c.lane_changes.keep_clear_of_neighbours = lambda *a: None
+        lid = libsumo.addStepListener(c)
+        half = 0.5 * libsumo.lane.getWidth("s00_0")
+        gap, collisions = np.inf, 0
+        for k in range(400):
+            t = 0.1 * k
+            libsumo.vehicle.setLateralLanePosition("car", -2.2 * min(max((t - 5.0) / 10.0, 0.0), 1.0))
+            libsumo.simulationStep()
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            V = libsumo.vehicle
+            if V.getRoadID("ego") == V.getRoadID("car") and abs(V.getLanePosition("car") - V.getLanePosition("ego")) < 5.0:
+                gap = min(gap, (2 * half + V.getLateralLanePosition("car") - 0.9) - (V.getLateralLanePosition("ego") + 0.9))
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return gap, collisions, c
+
+
+def test_an_ego_shies_away_from_a_car_moving_over_beside_it():
+    """A SUMO car beside the ego moves over until its body is 1.1 m over the line: the ego keeps
+    most of SUMO's lateral gap (minGapLat 0.6 m) to it, as SUMO's vehicles do and a person
+    would, and drives on beside it; the same ego without the rule keeps its own path and the
+    car comes within centimetres of it (here, seed 6: they touch)."""
+    gap, collisions, c = _beside_a_car_moving_over(True)
+    assert gap > 0.3 and collisions == 0, gap
+    assert c.counters["neighbour_caps"] > 0
+    gap_without, collisions_without, _ = _beside_a_car_moving_over(False)
+    assert gap_without < 0.1 and collisions_without > 0, (gap_without, collisions_without)

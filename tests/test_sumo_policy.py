@@ -201,3 +201,28 @@ def test_glances_every_step_when_the_rate_is_off_or_above_a_step():
         w.schedule(hz, step)
         assert w.glance_due(3, 5).tolist() == [True] * 5
     assert WishReader(None, None).glance_due(1, 0).shape == (0,)
+
+
+# ------------------------------------------------------------------------------ beside
+def test_alongside_takes_the_vehicles_beside_and_those_closed_in_on():
+    lengths = {"beside": 5.0, "ahead_slow": 5.0, "ahead_fast": 5.0, "behind": 5.0, "far_behind": 5.0, "truck": 16.0}
+    speeds = {"beside": 20.0, "ahead_slow": 20.0, "ahead_fast": 35.0, "behind": 20.0, "far_behind": 20.0, "truck": 25.0}
+    # the ego's front at 100 m, 5 m long, at 30 m/s: beside from 90 m (rear - 5 m) to 105 m (front + 5 m)
+    lane = [("beside", 102.0), ("ahead_slow", 130.0), ("ahead_fast", 112.0), ("behind", 91.0),
+            ("far_behind", 89.0), ("truck", 150.0), ("ego", 100.0)]
+    got = P.alongside(lane, 100.0, 5.0, 30.0, "ego", lengths.__getitem__, speeds.__getitem__)
+    # ahead_slow: rear 20 m past the zone, closing at 10 m/s: within 3 s; ahead_fast pulls away;
+    # the truck's rear (134 m) is 29 m past the zone, closing at 5 m/s: 15 m in 3 s
+    assert sorted(got) == ["ahead_slow", "behind", "beside"]
+
+
+def test_beside_bound_keeps_the_gap_to_the_body_beside():
+    # a 1.8 m car centred on the 3.5 m lane to the left: its right edge 0.85 m beyond the line
+    hi = P.beside_bound_m(+1, 3.5, 3.5, 0.0, 1.8, 1.8, 0.6)
+    assert hi == pytest.approx(1.75 + 0.85 - 0.6 - 0.9)
+    # the same car 0.5 m over the line (its centre 1.35 m right of its lane's centre)
+    hi = P.beside_bound_m(+1, 3.5, 3.5, -1.35, 1.8, 1.8, 0.6)
+    assert hi == pytest.approx(1.75 - 0.5 - 0.6 - 0.9)
+    # mirrored: a 2.5 m truck on a 3.75 m lane to the right, 0.2 m toward the ego
+    lo = P.beside_bound_m(-1, 3.5, 3.75, +0.2, 2.5, 1.8, 0.6)
+    assert lo == pytest.approx(-(1.75 + 1.875 - 0.2 - 1.25) + 0.6 + 0.9)

@@ -52,6 +52,7 @@ from .gaps import GapJudge
 from .lane_changes import LaneChanges
 from .lanes import LaneNetwork
 from .membership import PARAM_KEY, Event, HandbackReason, Membership
+from .curve_speed import slow_for_curves
 from .settings import AdapterSettings
 from .sumo_io import SIM_VARS, VAR_ARRIVED, VAR_DEPARTED, VAR_TELEPORT_START, StepReads, api_module, hot_calls
 from .wishes import WishReader
@@ -141,6 +142,14 @@ class NLKController(StepListener):
     lateral_tolerance_m : float, optional
         Write the lateral offset to SUMO only when it changed by at least this much (m);
         default 0 with libsumo (every step), 0.01 with TraCI (each write is a round trip).
+    stop_speed_mps, resume_speed_mps : float
+        Below the first an ego waits in the state it stopped in; from the second a vehicle is
+        taken (back) (m/s).
+    curve_accel_mps2 : float
+        Slowing for curves (:mod:`~nlk.plugin.sumo.curve_speed`): an ego whose line ahead would
+        need more lateral acceleration than this (m/s^2) at SUMO's speed is slowed by SUMO to
+        the curve's speed (SUMO itself drives every curve at the lane's limit); 0 leaves the
+        speed to SUMO.
     recorder : object, optional
         Receives 100 Hz log blocks (see :class:`nlk.plugin.sumo.recorder.LogRecorder`).
     """
@@ -150,7 +159,7 @@ class NLKController(StepListener):
                  min_lane_change_s: float = _D.min_lane_change_s, intent_hz: float = _D.intent_hz,
                  accept_headway_s: float = _D.accept_headway_s, lateral_tolerance_m=None,
                  stop_speed_mps: float = _D.stop_speed_mps, resume_speed_mps: float = _D.resume_speed_mps,
-                 recorder=None, dt_s: float = _D.dt_s) -> None:
+                 curve_accel_mps2: float = _D.curve_accel_mps2, recorder=None, dt_s: float = _D.dt_s) -> None:
         self.api = api_module(api)
         kernel.threads()                # a bad NLK_THREADS is refused before SUMO runs
         # libsumo: egos are read with getters; TraCI (and look-alikes): with subscriptions
@@ -164,7 +173,7 @@ class NLKController(StepListener):
             lane_change_s=float(lane_change_s), min_lane_change_s=float(min_lane_change_s),
             intent_hz=float(intent_hz), accept_headway_s=float(accept_headway_s),
             lateral_tolerance_m=float(lateral_tolerance_m), stop_speed_mps=float(stop_speed_mps),
-            resume_speed_mps=float(resume_speed_mps))
+            resume_speed_mps=float(resume_speed_mps), curve_accel_mps2=float(curve_accel_mps2))
         self.membership = Membership(self.api, self.reads, s, profiles, egos)
         self.profiles, self.wanted = self.membership.profiles, self.membership.wanted
         self.recorder = recorder
@@ -174,6 +183,7 @@ class NLKController(StepListener):
         self.table = EgoTable()
         self.events: list[Event] = self.membership.events
         self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "lane_changes_aborted": 0,
+                         "neighbour_caps": 0, "curve_slowdowns": 0,
                          "wall_update_s": 0.0, "wall_core_s": 0.0}
         self.anchoring = Anchoring(self.api, self.net, self.table, self.events, s)
         self.wishes = WishReader(self.net, self._hot)
@@ -238,6 +248,7 @@ class NLKController(StepListener):
     lateral_tolerance_m = _setting("lateral_tolerance_m", "Smallest change of the offset written to SUMO (m).")
     stop_speed = _setting("stop_speed_mps", "Below this speed an ego waits: its model is not stepped (m/s).")
     resume_speed = _setting("resume_speed_mps", "From this speed a vehicle is taken (back) (m/s).")
+    curve_accel = _setting("curve_accel_mps2", "Lateral acceleration above which an ego is slowed for a curve (m/s^2).")
 
     def close(self) -> None:
         """Flush and close the recorder (call before closing SUMO)."""
@@ -372,6 +383,11 @@ class NLKController(StepListener):
         glance = self.wishes.glance_due(self.counters["steps"], tab.n)
         lc = self.lane_changes
         lc.keep_out_of_occupied_lanes(fleet, glance, lanes, pos)
+        lc.keep_clear_of_neighbours(fleet, glance, lanes, pos)
+        if settings.curve_accel_mps2 > 0.0:
+            g = glance.nonzero()[0]
+            slow_for_curves(self.api, self.lines, [tab.ids[i] for i in g.tolist()], fleet.line[g], fleet.s_m[g],
+                            tab.speed_mps[g], self.counters, settings.curve_accel_mps2)
         gone, why = lc.start_wished(fleet, t, lanes, pos, glance)
         if gone:
             self._handback(gone, why, t)

@@ -235,6 +235,42 @@ def ease_off(speed_mps: float, lead_speed_mps: float, gap_m: float, secure_m: fl
 
 
 # ------------------------------------------------------------------------------ curve cutting
+#: Margin (m) before and after the ego's body within which a vehicle on a lane beside is beside it.
+BESIDE_MARGIN_M = 5.0
+#: How far ahead in time (s, at the closing speed) a vehicle on a lane beside counts as coming beside.
+BESIDE_AHEAD_S = 3.0
+
+
+def alongside(vehicles, p_m: float, ego_length_m: float, speed_mps: float, ego: str, length_of,
+              speed_of) -> list:
+    """Ids of ``vehicles`` ([(id, lane position of the front)] on a lane beside, same edge),
+    other than ``ego``, whose bodies are beside the ego's (front at lane position ``p_m``,
+    length ``ego_length_m``; :data:`BESIDE_MARGIN_M` before and after it) or that it closes in
+    on (speed ``speed_mps``) within :data:`BESIDE_AHEAD_S`; ``length_of(id)`` and ``speed_of(id)``
+    give a vehicle's length (m) and speed (m/s)."""
+    lo, near = p_m - ego_length_m - BESIDE_MARGIN_M, p_m + BESIDE_MARGIN_M
+    out = []
+    for nid, x in vehicles:
+        if nid == ego or x < lo:
+            continue
+        rear_ahead = x - length_of(nid) - near          # (m) from the zone beside the ego
+        if rear_ahead <= 0.0 or rear_ahead <= BESIDE_AHEAD_S * (speed_mps - speed_of(nid)):
+            out.append(nid)
+    return out
+
+
+def beside_bound_m(side: int, lane_width_m: float, other_width_m: float, lateral_m: float, width_m: float,
+                   ego_width_m: float, clearance_m: float) -> float:
+    """The ego's largest (``side`` +1: a vehicle on the lane to its left) or smallest (-1:
+    to its right) lateral offset from its lane's centre (m, + left) at which its body
+    (``ego_width_m``) keeps ``clearance_m`` from the body (``width_m``) of a vehicle on the
+    lane beside (``other_width_m`` wide; the ego's lane ``lane_width_m``) at SUMO's lateral
+    offset ``lateral_m`` from that lane's centre."""
+    centre = side * 0.5 * (lane_width_m + other_width_m) + lateral_m
+    edge = centre - side * 0.5 * width_m
+    return edge - side * (clearance_m + 0.5 * ego_width_m)
+
+
 def lane_busy(vehicles, p_m: float, speed_mps: float, ego: str) -> bool:
     """Whether one of ``vehicles`` ([(id, lane position)] on the lane beside), other than
     ``ego``, is between ``1.5 s * v + 10 m`` behind and ``3 s * v + 10 m`` ahead of lane

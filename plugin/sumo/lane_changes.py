@@ -17,7 +17,8 @@ import numpy as np
 from .. import kernel
 from ..fleet import MIN_RAMP_M
 from .frames import model_to_sumo
-from .lane_change_policy import (GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR, ease_off, held_want, lane_busy,
+from .lane_change_policy import (GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR, alongside, beside_bound_m, ease_off,
+                                 held_want, lane_busy,
                                  room_for_changes, route_room, when_blocked)
 from .membership import Event, HandbackReason
 
@@ -90,6 +91,61 @@ class LaneChanges:
             busy = other is not None and lane_busy(on(other), float(pos[i]), vk, ids[i])
             bound = side * lim if busy else side * inf
             cap[i] = (-inf, bound) if side > 0 else (bound, inf)
+
+    def keep_clear_of_neighbours(self, fleet, glance, lanes, pos) -> None:
+        """Egos keep SUMO's lateral gap (their vType's ``minGapLat``) to the bodies of the
+        vehicles beside them, or that they close in on, on the lanes to the left and right
+        (:func:`alongside`: a SUMO vehicle driving half over the line, a wide truck), as SUMO's
+        own vehicles keep it and
+        a person shies away: the offset cap of :meth:`keep_out_of_occupied_lanes` is
+        tightened so that the aimed body keeps the gap (where both sides squeeze it, the
+        middle). Judged at each ego's glance (``glance``, bool per ego), after that method."""
+        tab = self.table
+        idx = (glance & ~tab.changing).nonzero()[0]
+        if not idx.size:
+            return
+        net, reads, ids, inf = self.net, self.reads, tab.ids, math.inf
+        length_of = self._length_of
+        rows, lows, highs = [], [], []
+        for i in idx.tolist():
+            lane = lanes[i]
+            if lane[:1] == ":":
+                continue                # on a junction lane: judged after it
+            length_e, _, _, width_e, clear = reads.vinfo(ids[i])
+            p, v, w_lane = float(pos[i]), float(tab.speed_mps[i]), net.lane(lane).width
+            lo, hi = -inf, inf
+            for side in (1, -1):
+                other = net.neighbour(lane, side)
+                if other is None:
+                    continue
+                w_other = net.lane(other).width
+                for nid in alongside(reads.lane_vehicles(other), p, length_e, v, ids[i], length_of, reads.speed_of):
+                    b = beside_bound_m(side, w_lane, w_other, reads.lateral_of(nid), reads.vinfo(nid)[3], width_e,
+                                       clear)
+                    if side > 0:
+                        hi = min(hi, b)
+                    else:
+                        lo = max(lo, b)
+            if lo > -inf or hi < inf:
+                rows.append(i)
+                lows.append(lo)
+                highs.append(hi)
+        if not rows:
+            return
+        r = np.array(rows)
+        # SUMO's offsets are from its lane centre, the model's from its line: d = d_sumo + offset
+        co = self.net.centre_offset_m(fleet.line[r], fleet.s_m[r])
+        lo, hi = np.array(lows) + co, np.array(highs) + co
+        mid = 0.5 * (lo + hi)
+        squeezed = lo > hi
+        lo, hi = np.where(squeezed, mid, lo), np.where(squeezed, mid, hi)
+        cap = fleet.offset_cap_m
+        cap[r, 0] = np.maximum(cap[r, 0], lo)
+        cap[r, 1] = np.minimum(cap[r, 1], hi)
+        self.counters["neighbour_caps"] += len(rows)
+
+    def _length_of(self, vid: str) -> float:
+        return self.reads.vinfo(vid)[0]
 
     # ------------------------------------------------------------------ starting
     def start_wished(self, fleet, t: float, lanes, pos, glance) -> tuple:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..constants import MODEL_DT_S
+from .curve_speed import CURVE_ACCEL_MPS2
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,8 @@ class AdapterSettings:
         Below the first an ego waits in the state it stopped in (its driver holds the wheel, its
         model is not stepped, no lane change starts); from the second a vehicle is taken (back)
         (m/s).
+    curve_accel_mps2 : float
+        Lateral acceleration (m/s^2) above which an ego is slowed for a curve ahead (0: off).
     """
 
     seed: int = 0
@@ -47,3 +50,4 @@ class AdapterSettings:
     lateral_tolerance_m: float = 0.0
     stop_speed_mps: float = 0.5
     resume_speed_mps: float = 3.0
+    curve_accel_mps2: float = CURVE_ACCEL_MPS2

@@ -104,7 +104,7 @@ class StepReads:
         self._row_ids: list | None = None
         self._row_len = -1
         self.occupied: dict = {}        # this step's [(id, lane position)] per lane, as asked
-        self._vinfo: dict = {}          # id -> (length, minGap, decel), dropped on arrival
+        self._vinfo: dict = {}          # id -> vinfo(id), dropped on arrival
 
     # ------------------------------------------------------------------ egos
     def read(self, ids):
@@ -185,13 +185,18 @@ class StepReads:
         return float(self.spd_l[r]) if r is not None else float(self.api.vehicle.getSpeed(vid))
 
     def vinfo(self, vid: str) -> tuple:
-        """(length, minGap, decel) of a vehicle, cached until it arrives (each is a round trip
-        through TraCI)."""
+        """(length, minGap, decel, width, minGapLat) of a vehicle (m, m, m/s^2, m, m), cached
+        until it arrives (each is a round trip through TraCI)."""
         info = self._vinfo.get(vid)
         if info is None:
             V = self.api.vehicle
-            info = self._vinfo[vid] = (float(V.getLength(vid)), float(V.getMinGap(vid)), float(V.getDecel(vid)))
+            info = self._vinfo[vid] = (float(V.getLength(vid)), float(V.getMinGap(vid)), float(V.getDecel(vid)),
+                                       float(V.getWidth(vid)), float(V.getMinGapLat(vid)))
         return info
+
+    def lateral_of(self, vid: str) -> float:
+        """SUMO's lateral offset of a vehicle from its lane's centre (m, + left)."""
+        return float(self.api.vehicle.getLateralLanePosition(vid))
 
     def forget(self, vid: str) -> None:
         """Drop what is kept about vehicle ``vid`` (it arrived)."""
@@ -203,7 +208,7 @@ class StepReads:
         ``x_rear`` < ``x_front`` (fronts, on one lane's axis) and speeds ``v_rear``, ``v_front``:
         bumper to bumper less the rear's minGap, and the rear's secure gap from SUMO's
         car-following model."""
-        length_f, _, decel_f = self.vinfo(front)
+        length_f, _, decel_f, _, _ = self.vinfo(front)
         gap = x_front - length_f - x_rear - self.vinfo(rear)[1]
         return gap, float(self.hot.getSecureGap(rear, v_rear, v_front, decel_f, front))
 
