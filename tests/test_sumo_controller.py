@@ -542,3 +542,71 @@ def test_an_ego_shies_away_from_a_car_moving_over_beside_it():
     assert c.counters["neighbour_caps"] > 0
     gap_without, collisions_without, _ = _beside_a_car_moving_over(False)
     assert gap_without < 0.1 and collisions_without > 0, (gap_without, collisions_without)
+
+
+def _split_drive(tmp_path):
+    """An ego on the right lane of a 2-lane road where a lane is added on the right (its lane
+    splits: straight on, or onto the new lane), its route leaving by an exit from that new
+    lane; its lanes and the controller's events."""
+    import subprocess
+
+    from nlk.networks.build import netconvert_path
+
+    (tmp_path / "s.nod.xml").write_text(
+        '<nodes><node id="A" x="0" y="0"/><node id="B" x="500" y="0"/><node id="C" x="1000" y="0"/>'
+        '<node id="D" x="1600" y="0"/><node id="E" x="1400" y="-200"/></nodes>')
+    (tmp_path / "s.edg.xml").write_text(
+        '<edges><edge id="ab" from="A" to="B" numLanes="2" speed="25"/><edge id="bc" from="B" to="C" numLanes="3" '
+        'speed="25"/><edge id="cd" from="C" to="D" numLanes="2" speed="25"/><edge id="ce" from="C" to="E" '
+        'numLanes="1" speed="25"/></edges>')
+    (tmp_path / "s.con.xml").write_text(
+        '<connections><connection from="ab" to="bc" fromLane="0" toLane="0"/><connection from="ab" to="bc" '
+        'fromLane="0" toLane="1"/><connection from="ab" to="bc" fromLane="1" toLane="2"/><connection from="bc" '
+        'to="ce" fromLane="0" toLane="0"/><connection from="bc" to="cd" fromLane="1" toLane="0"/><connection '
+        'from="bc" to="cd" fromLane="2" toLane="1"/></connections>')
+    (tmp_path / "s.rou.xml").write_text(
+        '<routes><vType id="car" sigma="0"/><route id="exit" edges="ab bc ce"/><vehicle id="ego" type="car" '
+        'route="exit" depart="0" departLane="0" departSpeed="max"/></routes>')
+    subprocess.run([netconvert_path(), "-n", "s.nod.xml", "-e", "s.edg.xml", "-x", "s.con.xml", "-o", "s.net.xml"],
+                   cwd=tmp_path, check=True, capture_output=True)
+    (tmp_path / "s.sumocfg").write_text(
+        '<configuration><input><net-file value="s.net.xml"/><route-files value="s.rou.xml"/></input><time>'
+        '<step-length value="0.1"/></time><processing><lateral-resolution value="0.25"/></processing></configuration>')
+    libsumo.start(["sumo", "-c", str(tmp_path / "s.sumocfg"), "--no-step-log"])
+    lid = None
+    try:
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=1)
+        lid = libsumo.addStepListener(c)
+        lanes = []
+        while libsumo.simulation.getMinExpectedNumber() > 0:
+            libsumo.simulationStep()
+            if "ego" in libsumo.vehicle.getIDList():
+                lane = libsumo.vehicle.getLaneID("ego")
+                if not lanes or lanes[-1] != lane:
+                    lanes.append(lane)
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return lanes, [(e.kind, e.cause) for e in c.events if e.vehicle == "ego"]
+
+
+def test_where_a_lane_splits_the_ego_follows_the_lane_sumo_takes(tmp_path, monkeypatch):
+    """SUMO takes a vehicle through a split onto the lane its route needs (its best lanes), not
+    the straight-on one: the ego's lane sequence goes the same way, so it is neither handed back
+    (on a lane its sequence lacks) nor pulled across by a lane change SUMO seems to make."""
+    from nlk.plugin.sumo import HandbackReason as R
+
+    (tmp_path / "with").mkdir()
+    lanes, life = _split_drive(tmp_path / "with")
+    assert lanes == ["ab_0", ":B_0_0", "bc_0", ":C_0_0", "ce_0"]
+    assert life == [("attach", None), ("arrived", None)], life
+    # following the straight-on lane instead: handed back on SUMO's junction lane
+    import nlk.plugin.sumo.membership as M
+    import nlk.plugin.sumo.anchoring as A
+    import nlk.plugin.sumo.lane_changes as LC
+    for mod in (M, A, LC):
+        monkeypatch.setattr(mod, "continuation", lambda best, lane: frozenset())
+    (tmp_path / "without").mkdir()
+    _, life = _split_drive(tmp_path / "without")
+    assert ("handback", R.LANE_NOT_IN_SEQUENCE) in life, life

@@ -53,7 +53,8 @@ class _Api:
 
 
 def _membership(state):
-    reads = types.SimpleNamespace(refused=(RuntimeError,), subscribe=lambda vid: None, unsubscribe=lambda vid: None)
+    reads = types.SimpleNamespace(refused=(RuntimeError,), subscribe=lambda vid: None, unsubscribe=lambda vid: None,
+                                  best_lanes=lambda vid: ())
     return Membership(_Api(state), reads, AdapterSettings(seed=1, use_params=False), ("balanced",), None)
 
 
@@ -113,7 +114,7 @@ def test_a_lane_sequence_that_cannot_be_built_leaves_that_vehicle_to_sumo(caplog
     V.setLaneChangeMode = lambda vid, mode: None
     chain = types.SimpleNamespace(starts=[0.0], factors=[1.0])
 
-    def chain_from(lane, route, ri):
+    def chain_from(lane, route, ri, prefer=frozenset()):
         if route == ("odd",):
             raise IndexError("list index out of range")
         return chain

@@ -226,3 +226,10 @@ def test_beside_bound_keeps_the_gap_to_the_body_beside():
     # mirrored: a 2.5 m truck on a 3.75 m lane to the right, 0.2 m toward the ego
     lo = P.beside_bound_m(-1, 3.5, 3.75, +0.2, 2.5, 1.8, 0.6)
     assert lo == pytest.approx(-(1.75 + 1.875 - 0.2 - 1.25) + 0.6 + 0.9)
+
+
+def test_continuation_is_the_best_lanes_of_the_vehicle_s_lane():
+    best = (("e_0", 500.0, 0.0, 0, True, ("e_0", "f_0", "g_1")), ("e_1", 300.0, 0.0, -1, True, ("e_1", "f_2")))
+    assert P.continuation(best, "e_0") == {"e_0", "f_0", "g_1"}
+    assert P.continuation(best, "e_1") == {"e_1", "f_2"}
+    assert P.continuation(best, "x_0") == frozenset()

@@ -21,6 +21,7 @@ from operator import ne
 
 import numpy as np
 
+from .lane_change_policy import continuation
 from .membership import Event, HandbackReason
 
 
@@ -131,7 +132,8 @@ class Anchoring:
         route, ri = self.route(tab.ids[i], lane_id)
         if route is None:
             return False
-        new = self.net.chain_from(lane_id, route, ri)
+        new = self.net.chain_from(lane_id, route, ri,
+                                  prefer=continuation(self.api.vehicle.getBestLanes(tab.ids[i]), lane_id))
         old_s = tab.sumo_chain[i]
         tab.base_m[i] += old_s.starts[min(tab.sumo_lane_k[i], len(old_s.starts) - 1)]
         tab.model_chain[i] = tab.sumo_chain[i] = new
@@ -161,7 +163,8 @@ class Anchoring:
                 route, ri = self.route(tab.ids[i], ch.lanes[j])
                 if route is None:
                     continue
-                new, off = self.net.continue_chain(ch, j, route, ri)
+                new, off = self.net.continue_chain(
+                    ch, j, route, ri, continuation(self.api.vehicle.getBestLanes(tab.ids[i]), ch.lanes[j]))
                 tab.model_chain[i] = new
                 if tab.sumo_chain[i] is ch:
                     soff[i] = off

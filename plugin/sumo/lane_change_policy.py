@@ -156,6 +156,16 @@ def route_room(best_lanes, lane_id: str, pos_m: float) -> tuple:
     return math.inf, 0
 
 
+def continuation(best_lanes, lane_id: str) -> frozenset:
+    """The lanes SUMO will take from ``lane_id`` along the vehicle's route (the best
+    continuation of ``vehicle.getBestLanes`` for that lane; empty if it is not among them):
+    where a lane splits at a junction, SUMO follows them."""
+    for b in best_lanes:
+        if b[0] == lane_id:
+            return frozenset(b[5])
+    return frozenset()
+
+
 def room_for_changes(room_m: float, changes: int, speed_mps: float, lead_s: float, lane_change_s: float,
                      min_lane_change_s: float, min_ramp_m: float = 0.0) -> Room:
     """How long each of ``changes`` strategic lane changes may take with ``room_m`` left at

@@ -18,7 +18,7 @@ from .. import kernel
 from ..fleet import MIN_RAMP_M
 from .frames import model_to_sumo
 from .lane_change_policy import (GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR, alongside, beside_bound_m, ease_off,
-                                 held_want, lane_busy,
+                                 continuation, held_want, lane_busy,
                                  room_for_changes, route_room, when_blocked)
 from .membership import Event, HandbackReason
 
@@ -225,7 +225,8 @@ class LaneChanges:
             if route is None:
                 continue
             start_idx.append(i)
-            start_chain.append(net.chain_from(target, route, ri))
+            start_chain.append(net.chain_from(target, route, ri,
+                                              prefer=continuation(self.reads.best_lanes(vid), target)))
             start_dur.append(dur)
             tab.change_dir[i] = want
             tab.change_strategic[i] = strategic

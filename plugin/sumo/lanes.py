@@ -335,14 +335,15 @@ class LaneNetwork:
         return list(dict.fromkeys(out))
 
     # ------------------------------------------------------------------ chains
-    def _ahead(self, start: str, route, ri: int, need_m: float):
+    def _ahead(self, start: str, route, ri: int, need_m: float, prefer=frozenset()):
         """Lanes after ``start`` along the route until ``need_m`` of length is collected:
         (lane ids, the route ends there, (id, mean radius, shapes too sharp) of the place it stops
         before (a tight junction turn, or lane shapes too sharp to drive) or ("", inf, False)).
 
-        Of the connections to the next route edge, the one that continues the lane most straight
-        is followed (a lane added beside at a junction joins at an angle), then the one keeping
-        the lane index."""
+        Of the connections to the next route edge, one onto a lane of ``prefer`` (the lanes
+        SUMO will take the vehicle on, :func:`~nlk.plugin.sumo.lane_change_policy.continuation`)
+        is followed; among the rest, the one that continues the lane most straight (a lane
+        added beside at a junction joins at an angle), then the one keeping the lane index."""
         out = []
         got = 0.0
         cur = self.lane(start)
@@ -361,6 +362,8 @@ class LaneNetwork:
                 cands = [(to, via) for to, via in cur.links if to.rsplit("_", 1)[0] == target]
                 if not cands:
                     break
+                if len(cands) > 1 and prefer:
+                    cands = [c for c in cands if c[0] in prefer] or cands
                 if len(cands) > 1:
                     to, via = min(cands, key=lambda c: (round(self._join_turn(cur, c[1] or c[0]), 2),
                                                         abs(int(c[0].rsplit("_", 1)[1]) - cur.index)))
@@ -398,14 +401,16 @@ class LaneNetwork:
             return 0.0
         return float(abs(np.angle(np.exp(1j * (np.arctan2(ub[1], ub[0]) - np.arctan2(ua[1], ua[0]))))))
 
-    def chain_from(self, lane_id: str, route, ri: int, history=(), base_m: float = 0.0) -> Chain:
-        """The chain starting with ``history`` lanes then ``lane_id`` (route index ``ri``).
+    def chain_from(self, lane_id: str, route, ri: int, history=(), base_m: float = 0.0,
+                   prefer=frozenset()) -> Chain:
+        """The chain starting with ``history`` lanes then ``lane_id`` (route index ``ri``),
+        through the lanes of ``prefer`` where a lane splits (see :meth:`_ahead`).
 
         Raises :class:`LaneShapeFault` when ``lane_id`` itself has shapes too sharp to drive."""
         f = self.faults.get(lane_id)
         if f is not None:
             raise f
-        ahead, end, tight = self._ahead(lane_id, route, ri, self.ahead_m)
+        ahead, end, tight = self._ahead(lane_id, route, ri, self.ahead_m, prefer)
         ids = tuple(history) + (lane_id,) + tuple(ahead)
         ch = self._chains.get(ids)
         if ch is None:
@@ -487,15 +492,16 @@ class LaneNetwork:
             self._centre = grown
         return self._centre[g]
 
-    def continue_chain(self, ch: Chain, j: int, route, ri: int) -> tuple[Chain, float]:
-        """A new chain for a vehicle that entered lane ``j`` of ``ch`` near the line's end.
+    def continue_chain(self, ch: Chain, j: int, route, ri: int, prefer=frozenset()) -> tuple[Chain, float]:
+        """A new chain for a vehicle that entered lane ``j`` of ``ch`` near the line's end
+        (``prefer``: as for :meth:`chain_from`).
 
         Returns the new chain and the arc length on the old line of the new line's start.
         """
         k = j
         while k > 0 and ch.starts[j] - ch.starts[k] < self.back_m:
             k -= 1
-        new = self.chain_from(ch.lanes[j], route, ri, history=ch.lanes[k:j])
+        new = self.chain_from(ch.lanes[j], route, ri, history=ch.lanes[k:j], prefer=prefer)
         return new, float(ch.starts[k])
 
     def needs_continuation(self, ch: Chain, j: int) -> bool:

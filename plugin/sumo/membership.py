@@ -20,7 +20,7 @@ from ..errors import NLKError
 from ..profiles import Profile, load_profile
 from ..vehicle import VehicleParams
 from .frames import front_to_cg_m
-from .lane_change_policy import route_room
+from .lane_change_policy import continuation, route_room
 from .lanes import LaneShapeFault
 
 log = logging.getLogger("nlk.sumo")
@@ -216,7 +216,7 @@ class Membership:
         to steer as :class:`Admitted`, SUMO's own lane changing switched off for them; the
         others are left to SUMO (one warning, or quietly while they are slow).
         ``route_of(vid, lane)`` gives (route, index) or (None, None), ``chain_from(lane,
-        route, index)`` the lane sequence."""
+        route, index, prefer=)`` the lane sequence (through the lanes SUMO will take)."""
         V, refused = self.api.vehicle, self.reads.refused
         out = []
         for vid, prof in zip(ids, profs):
@@ -227,6 +227,7 @@ class Membership:
                 lat = V.getLateralLanePosition(vid)
                 length = V.getLength(vid)
                 width = V.getWidth(vid)
+                best = self.reads.best_lanes(vid)
             except refused as exc:      # gone again (arrived at once, removed by another listener)
                 self.warn_once(vid, f"cannot be read ({exc}); left to SUMO")
                 continue
@@ -243,7 +244,7 @@ class Membership:
                 self.handed_back(vid, prof, why, t)
                 continue
             try:
-                ch = chain_from(lane, route, ri)
+                ch = chain_from(lane, route, ri, prefer=continuation(best, lane))
             except LaneShapeFault as exc:       # (reported once for the place)
                 self.handed_back(vid, prof, HandbackReason.SHARP_SHAPE.handback(turn=lane, radius_m=exc.radius_m), t)
                 continue
