@@ -45,4 +45,4 @@ def test_osm_motorway_with_ramps(tmp_path):
     assert res.teleports == 0 and res.emergency == 0
     # the ramps' loops (26-37 m radius smoothed) are left to SUMO, reported once per place
     hb = handbacks(res)
-    assert set(hb) <= {"SHARP_SHAPE", "JUNCTION_TURN", "NO_ROOM"}, hb
+    assert set(hb) <= {"SHARP_SHAPE", "JUNCTION_TURN", "NO_ROOM", "STOPPED_OVER_LINE"}, hb

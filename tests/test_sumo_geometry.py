@@ -249,13 +249,15 @@ def _urban_run(tmp, duration_s, share=0.5, seed=1):
 def _allowed():
     """The hand-backs designed for urban driving (tight turns, ...)."""
     from nlk.plugin.sumo import HandbackReason as R
-    return {R.JUNCTION_TURN, R.NO_ROOM, R.LEFT_LANE, R.TELEPORTED, R.LANE_NOT_IN_SEQUENCE}
+    return {R.JUNCTION_TURN, R.STOPPED_OVER_LINE, R.NO_ROOM, R.LEFT_LANE, R.TELEPORTED, R.LANE_NOT_IN_SEQUENCE}
 
 
 def _check_urban(tmp, duration_s, seeds=(1,)):
     base = _urban_run(tmp, duration_s, share=0.0)
     for seed in seeds:
         c, worst, emergency, collisions = _urban_run(tmp, duration_s, seed=seed)
+        print(f"\nurban, {duration_s:g} s, controller seed {seed}: emergency brakings {emergency}, collisions "
+              f"{collisions} (SUMO alone {base[2]}, {base[3]})")
         # what SUMO's own vehicles and junction model make of the egos: no more collisions and
         # emergency brakings than SUMO alone has (+1 for chance)
         assert collisions <= base[3] and emergency <= base[2] + 1, (seed, emergency, collisions, base[2:])

@@ -28,6 +28,9 @@ def test_messages_are_built_from_the_reason():
         R.REMOVED.handback(): "removed from the simulation (by another client?)",
         R.TELEPORTED.handback(): "teleported by SUMO",
         R.MODEL_FAULT.handback(): "model state not finite or not sane (a fault in the model)",
+        R.NO_LANE.handback(): "on no lane (SUMO gives it no lane: parking or teleporting)",
+        R.STOPPED_OVER_LINE.handback(offset_m=1.52, width_m=3.2):
+            "stopped with its body over a lane line (+1.5 m from the centre of a 3.2 m lane)",
     }
     for hb, text in cases.items():
         assert isinstance(hb, Handback) and hb.message == text, hb

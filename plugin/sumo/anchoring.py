@@ -96,6 +96,10 @@ class Anchoring:
         for i in compress(range(len(lanes)), map(ne, lanes, before)):     # (the few changed)
             ln, old = lanes[i], before[i]
             tab.written_offset_m[i] = np.nan       # on a new lane: write the offset again
+            if not ln:                             # SUMO has it on no lane (parking, teleporting)
+                lost.append(i)
+                lost_why.append(HandbackReason.NO_LANE.handback())
+                continue
             j = tab.sumo_chain[i].pos.get(ln, -1)
             if j < 0:
                 sch = tab.sumo_chain[i]

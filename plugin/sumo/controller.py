@@ -315,8 +315,20 @@ class NLKController(StepListener):
             lanes, pos, v = kept
             fleet = self.fleet
         # 0) stopped egos (a queue, a red light) wait in the state they stopped in: their
-        # drivers hold the wheel, the model is not stepped (rows restored after the steps)
+        # drivers hold the wheel, the model is not stepped (rows restored after the steps);
+        # one that stopped with its body over a lane line is handed to SUMO, which sorts out
+        # the lane it blocks (at a junction's stop line SUMO's junction model would otherwise
+        # see it collide with the car beside as both turn)
         still = np.flatnonzero(v < settings.stop_speed_mps)
+        if still.size:
+            over = self._stopped_over_line(still[self.table.speed_mps[still] >= settings.stop_speed_mps], lanes)
+            if over:
+                kept = self._drop([k for k, _ in over], [why for _, why in over], t, lanes, pos, v)
+                if kept is None:
+                    return
+                lanes, pos, v = kept
+                fleet = self.fleet
+                still = np.flatnonzero(v < settings.stop_speed_mps)
         # a model state that is not finite or not sane (a fault) is never placed: the kernel
         # checks it before and after its steps
         # 1) 100 Hz sub-steps from the model's time to SUMO's time
@@ -538,6 +550,20 @@ class NLKController(StepListener):
         keep = _rows_kept(tab.n, idx)
         self.fleet.remove(idx)
         tab.take(keep)       # (indexing with an index array copies)
+
+    def _stopped_over_line(self, stopping, lanes) -> list:
+        """(row, hand-back) of the egos ``stopping`` (stopped in this step) whose body, where
+        SUMO has it, reaches over a line of their (normal) lane."""
+        tab, net, lateral = self.table, self.net, self.api.vehicle.getLateralLanePosition
+        out = []
+        for i in stopping.tolist():
+            if not lanes[i] or lanes[i][:1] == ":":
+                continue
+            d = float(lateral(tab.ids[i]))
+            w = net.lane(lanes[i]).width
+            if abs(d) + 0.5 * float(tab.body_width_m[i]) > 0.5 * w:
+                out.append((i, HandbackReason.STOPPED_OVER_LINE.handback(offset_m=d, width_m=w)))
+        return out
 
     def _drop(self, rows, reasons, t, lanes, *arrays):
         """Hand back the egos at ``rows`` (indices into this step's arrays, with one reason

@@ -36,6 +36,8 @@ class HandbackReason(enum.Enum):
     TELEPORTED = "teleported by SUMO"
     REMOVED = "removed from the simulation (by another client?)"
     MODEL_FAULT = "model state not finite or not sane (a fault in the model)"
+    NO_LANE = "on no lane (SUMO gives it no lane: parking or teleporting)"
+    STOPPED_OVER_LINE = "stopped with its body over a lane line ({offset_m:+.1f} m from the centre of a {width_m:.1f} m lane)"
     OFFSET_NOT_FINITE = "model lateral offset not finite"
     JUMPED = "SUMO position {shift_m:+.1f} m from the model's"
     LEFT_LANE = "left its lane ({offset_m:+.1f} m from the centre of a {width_m:.1f} m lane)"
