@@ -43,6 +43,7 @@ import numpy as np
 from traci import StepListener
 
 from .. import kernel
+from ..driver import in_lane_limit_m
 from ..fleet import Fleet, _rows_kept
 from ..road import RoadLines
 from .anchoring import Anchoring
@@ -561,7 +562,7 @@ class NLKController(StepListener):
                 continue
             d = float(lateral(tab.ids[i]))
             w = net.lane(lanes[i]).width
-            if abs(d) + 0.5 * float(tab.body_width_m[i]) > 0.5 * w:
+            if abs(d) > in_lane_limit_m(w, float(tab.body_width_m[i]), 0.0):
                 out.append((i, HandbackReason.STOPPED_OVER_LINE.handback(offset_m=d, width_m=w)))
         return out
 
