@@ -192,6 +192,16 @@ class PathParams:
 #: (swing, cut, exit); bends turning less get proportionally less (smootherstep).
 FULL_CUT_TURN_RAD = 0.35
 
+#: Length scale (m, the standard deviation of a Gaussian) over which the preferred path is
+#: smoothed after it is held within the lane's room (:func:`path_limits`). Held there, a path
+#: that cuts deeper than the room has corners where it meets the limits, and where two curves
+#: follow closely its keyframes crowd; the anticipatory steering reads the path's curvature,
+#: so each corner was a steering pulse (on a road of reverse curves the aggressive profile
+#: reached 219 deg/s and a jaggedness of 1.6 deg without noise, against 20 deg/s and 0.21 deg
+#: smoothed). At 12 m a path step of 1 m needs at most about 1.5 m/s^2 more lateral
+#: acceleration at 30 m/s; a curve's keyframes, 25 m and more apart, are left as they are.
+PATH_SMOOTHING_M = 12.0
+
 
 def smootherstep(t):
     """Quintic step 0 -> 1 on [0, 1] with zero first and second derivatives at both ends
@@ -249,6 +259,9 @@ def preferred_offset(s: np.ndarray, kappa: np.ndarray, width_m: np.ndarray, path
         Vehicle width (m), for the clearance to the lane edges.
     left_clearance_m, right_clearance_m : float
         Room beyond the lane's edges (m), see :func:`path_limits`.
+
+    The sum of the curves' keyframes is held within :func:`path_limits`, then smoothed over
+    :data:`PATH_SMOOTHING_M`: the path has no corners where it meets the limits.
     """
     d = np.zeros_like(s)
     for c in find_curves(s, kappa):
@@ -268,7 +281,15 @@ def preferred_offset(s: np.ndarray, kappa: np.ndarray, width_m: np.ndarray, path
         ]
         d += sg * _keyframe_curve(s, keys)
     lower, upper = path_limits(width_m, path, body_width_m, left_clearance_m, right_clearance_m)
-    return np.minimum(np.maximum(d, lower), upper)
+    d = np.minimum(np.maximum(d, lower), upper)
+    if len(s) > 1:
+        from scipy.ndimage import gaussian_filter1d
+        ds = float(s[-1] - s[0]) / (len(s) - 1)
+        d = gaussian_filter1d(d, PATH_SMOOTHING_M / ds, mode="nearest")
+        # a mean of values within constant limits is within them; where the limits step
+        # (a lane narrows) the smoothed path is held within them again
+        d = np.minimum(np.maximum(d, lower), upper)
+    return d
 
 
 def vehicle_seed(seed: int, key: str) -> np.random.SeedSequence:

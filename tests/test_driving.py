@@ -101,3 +101,28 @@ def test_mean_steering_same_curve_within_5_percent(run):
     k = [i for i, c in enumerate(s["balanced"]["curves"]) if abs(c["radius_m"] - 650.0) < 1][0]
     means = np.array([abs(s[n]["curves"][k]["steering_mean_deg"]) for n in NAMES])
     assert (means.max() - means.min()) / means.mean() <= 0.05
+
+
+def test_reverse_curves_need_no_steering_pulse():
+    """Where a curve follows another the other way, the aggressive path goes from the inside of
+    one to the inside of the next, held within the lane's room. Before the path was smoothed
+    after that clamp, its corners reached the anticipatory steering: without noise the
+    aggressive profile steered at 318 deg/s and to 32.8 deg on this S-bend (30 m/s, 3.5 m lane),
+    the cautious one at 38 deg/s and to 18 deg. Now every profile stays under 60 deg/s, and the
+    path's own lateral curvature asks at most 1.5 m/s^2 at that speed (it asked 24 m/s^2)."""
+    from nlk.calibration.evaluation import noise_free
+    from nlk.plugin.driver import preferred_offset
+    from nlk.plugin.road import ReferenceLine, sections_polyline
+
+    road = ReferenceLine(sections_polyline([("straight", 400, 0), ("curve", 250, 350.0), ("straight", 30, 0),
+                                            ("curve", 250, -350.0), ("straight", 400, 0)]), 3.5)
+    profiles = [noise_free(p) for p in builtin_profiles()]
+    speed_mps = 30.0
+    res = simulate(road, profiles, speed_mps, seed=0)
+    g = road.grid
+    for p, log in zip(profiles, res.logs):
+        rate_degps = np.abs(np.diff(log["steering_wheel_deg"]) / np.diff(log["time_s"]))
+        assert rate_degps.max() < 60.0, (p.name, rate_degps.max())
+        d = preferred_offset(g["s"], g["k"], g["w"], p.path)
+        lateral_k = np.gradient(np.gradient(d, g["s"]), g["s"])
+        assert np.abs(lateral_k).max() * speed_mps ** 2 < 1.5, (p.name, np.abs(lateral_k).max() * speed_mps ** 2)
