@@ -64,20 +64,30 @@ def test_the_report_compares_with_the_generators_ceiling(calibrated):
             assert said == (val[ch]["L2"] < ceil[ch]["L2"] - 8.0), (style, mph, ch)
 
 
-@pytest.mark.xfail(reason="measured (issue 17): aggressive labelled balanced (0.91 / 0.90 at 65 / 75 mph: the "
-                          "MacAdam aggressive style steers smoothly, jaggedness 0.33 against the built-in aggressive "
-                          "profile's 1.65), balanced labelled balanced at 0.60 / 0.56, cautious labelled aggressive "
-                          "(0.85 / 0.79); the label was not tuned on these logs", strict=False)
-@pytest.mark.parametrize("key", LOG_SET, ids=lambda k: f"{k[0]}_{k[1]}")
+def _cases(failing: dict):
+    """LOG_SET as parameters; the logs in ``failing`` (key: measured reason) are strict xfails."""
+    return [pytest.param(k, id=f"{k[0]}_{k[1]}", marks=pytest.mark.xfail(reason=failing[k], strict=True))
+            if k in failing else pytest.param(k, id=f"{k[0]}_{k[1]}") for k in LOG_SET]
+
+
+_BALANCED_LABEL = ("measured (issue 17): labelled cautious (0.66 at 65 mph, 0.63 at 75): the driver's inside "
+                   "offset (0.24 m) and jaggedness (0.56 deg) lie between the balanced and cautious profiles' "
+                   "(0.39 / 0.31 and 0.11 / 0.62) on this road")
+
+
+@pytest.mark.parametrize("key", _cases({("balanced", 65): _BALANCED_LABEL, ("balanced", 75): _BALANCED_LABEL}))
 def test_label_with_confidence(calibrated, key):
     lab = calibrated[key]["label"]
     assert lab["label"] == key[0] and lab["confidence"] >= 0.8, lab
 
 
-@pytest.mark.xfail(reason="measured (issue 17): cautious 65 mph within 0.08 m on all 9 classes; the others have "
-                          "1-3 classes 0.10-0.28 m off, some cut too deep and some too little in the same log (the "
-                          "shortfalls name them)", strict=False)
-@pytest.mark.parametrize("key", LOG_SET, ids=lambda k: f"{k[0]}_{k[1]}")
+@pytest.mark.parametrize("key", _cases({
+    ("aggressive", 65): "measured (issue 17): 2 of 9 classes off (left 1000-1200 m 0.26 m too little, left 400-600 m "
+                        "0.27 m too deep)",
+    ("aggressive", 75): "measured (issue 17): 4 of 9 classes 0.10-0.21 m off",
+    ("balanced", 65): "measured (issue 17): left 800-1000 m 0.16 m too deep",
+    ("balanced", 75): "measured (issue 17): 3 of 9 classes 0.12-0.25 m off",
+    ("cautious", 75): "measured (issue 17): left 400-600 m 0.103 m too little"}))
 def test_inside_offset_per_curve_class(calibrated, key):
     cal = calibrated[key]["calibration"]
     (check,) = cal["behaviour_per_log"].values()
@@ -85,11 +95,11 @@ def test_inside_offset_per_curve_class(calibrated, key):
     assert gaps and all(abs(g) <= 0.1 for g in gaps.values()), gaps
 
 
-@pytest.mark.xfail(reason="measured (issue 17): balanced 65 mph within 3.4 points, cautious within 7.9; "
-                          "balanced 75 mph 9.8 below on near angle; aggressive 30-34 points below on near angle and "
-                          "lateral offset (43 / 87 / 45 against 77 / 93 / 78 at 65 mph): the two-point model family "
-                          "does not follow MacAdam's aggressive preview driver", strict=False)
-@pytest.mark.parametrize("key", LOG_SET, ids=lambda k: f"{k[0]}_{k[1]}")
+@pytest.mark.parametrize("key", _cases({
+    ("aggressive", 65): "measured (issue 17): 44.8 / 88.0 / 46.5 against a ceiling of 77.2 / 93.0 / 78.1: the "
+                        "two-point model family does not follow MacAdam's aggressive preview driver",
+    ("aggressive", 75): "measured (issue 17): 45.3 / 88.5 / 46.7 against 73.5 / 92.6 / 74.2",
+    ("balanced", 75): "measured (issue 17): 39.8 / 90.1 / 43.9 against 49.1 / 91.1 / 52.6 (9.3 below on near angle)"}))
 def test_noise_free_drive_reaches_the_ceiling(calibrated, key):
     fit, ceil = calibrated[key]["fit"], calibrated[key]["ceiling"]
     for ch in CHANNELS:
