@@ -11,7 +11,24 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from nlk.plugin.logs.geometry import build_geometry
+from nlk.plugin.metrics import sdlp_windows
 from nlk.plugin.metrics.departures import episodes, lane_events
+
+#: Issue 16's "kinks excite nothing": SDLP on straights and curves of at least this radius (m)...
+GENTLE_RADIUS_M = 500.0
+#: ... at most this many times the profile's SDLP on the test highway at the same speed ...
+GENTLE_SDLP_RATIO = 1.3
+#: ... compared in speed bins this wide (m/s) from MIN_SPEED_MPS that hold at least MIN_WINDOWS
+#: windows of GENTLE_WINDOW_S (s) ...
+SPEED_BIN_MPS = 4.0
+MIN_SPEED_MPS = 12.0
+MIN_WINDOWS = 10
+GENTLE_WINDOW_S = 10.0
+#: ... on steady road: the curvature changes by at most this much within a window (1/m), so
+#: a window is on a straight or inside one curve, not across a curve's entry, where the cut
+#: moves the offset on purpose (the test highway's 400 m straights hold one 10 s window).
+STEADY_CURVATURE_RANGE = 1.0 / 1000.0
 
 @dataclass
 class Drive:
@@ -107,3 +124,68 @@ def lane_stats(df: pd.DataFrame) -> dict:
 
 def table(res: Drive) -> pd.DataFrame:
     return pd.DataFrame([dict(lane_stats(df), log=p.name) for p, df in res.logs.items() if len(df) > 10])
+
+
+def _gentle_keep(geo) -> np.ndarray:
+    """Samples of a log's geometry on gentle road: inside a lane-change-free segment, more than
+    3 s after the log's start (the take-over), where the road's radius is at least GENTLE_RADIUS_M."""
+    t = geo.cols["time_s"]
+    return (geo.segment >= 0) & (t - t[0] > 3.0) & (np.abs(geo.kappa) <= 1.0 / GENTLE_RADIUS_M)
+
+
+def gentle_windows(res: Drive) -> tuple[np.ndarray, np.ndarray]:
+    """Mean speed (m/s) and offset variance (m^2) of every SDLP window (metrics.sdlp_windows) of
+    the egos' logs on gentle road; the offset is the one of the log's own road geometry."""
+    speeds, var = [], []
+    for p, df in res.logs.items():
+        if len(df) < 2 or df.time_s.iloc[-1] - df.time_s.iloc[0] < GENTLE_WINDOW_S + 3.0:
+            continue    # no whole window after the take-over
+        geo = build_geometry(p, full=False)
+        sp, v = _steady_windows(geo)
+        speeds += list(sp)
+        var += list(v)
+    return np.asarray(speeds), np.asarray(var)
+
+
+def _steady_windows(geo) -> tuple[np.ndarray, np.ndarray]:
+    """Mean speed and offset variance of the GENTLE_WINDOW_S windows of ``geo`` on gentle,
+    steady road (STEADY_CURVATURE_RANGE)."""
+    first, v = sdlp_windows(geo.d, _gentle_keep(geo), geo.rate_hz, GENTLE_WINDOW_S)
+    n = int(round(GENTLE_WINDOW_S * geo.rate_hz))
+    if not first.size:
+        return np.zeros(0), np.zeros(0)
+    rows = first[:, None] + np.arange(n)[None, :]
+    k = geo.kappa[rows]
+    steady = (k.max(axis=1) - k.min(axis=1)) <= STEADY_CURVATURE_RANGE
+    return geo.cols["speed_mps"][rows].mean(axis=1)[steady], v[steady]
+
+
+def highway_sdlp(profile: str, speed_mps: float, seed: int = 0) -> float:
+    """SDLP (m) of ``profile`` on the test highway at ``speed_mps``, over the same windows on
+    the same kind of road (its straights and the steady parts of its 620-890 m curves)."""
+    from nlk.networks import highway_road
+    from nlk.plugin.simulate import simulate
+
+    log = simulate(highway_road(0), [profile], float(speed_mps), seed=seed, record_every=10).logs[0]
+    _, v = _steady_windows(build_geometry(log, full=False))
+    return float(np.sqrt(np.mean(v)))
+
+
+def gentle_sdlp_rows(res: Drive, profile: str, cache: dict | None = None) -> list[dict]:
+    """Per speed bin with at least MIN_WINDOWS windows: the bin (m/s), windows, the egos' SDLP on
+    gentle road, the profile's on the test highway at the bin's mean speed, and their ratio."""
+    cache = {} if cache is None else cache
+    speeds, var = gentle_windows(res)
+    rows = []
+    for b in np.unique(np.floor(speeds / SPEED_BIN_MPS)):
+        m = (np.floor(speeds / SPEED_BIN_MPS) == b) & (speeds >= MIN_SPEED_MPS)
+        if m.sum() < MIN_WINDOWS:
+            continue
+        v = round(float(np.mean(speeds[m])), 1)
+        key = (profile, v)
+        if key not in cache:
+            cache[key] = highway_sdlp(profile, v)
+        real = float(np.sqrt(np.mean(var[m])))
+        rows.append({"bin_mps": (b * SPEED_BIN_MPS, (b + 1) * SPEED_BIN_MPS), "windows": int(m.sum()),
+                     "speed_mps": v, "sdlp_m": real, "highway_sdlp_m": cache[key], "ratio": real / cache[key]})
+    return rows

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 
 from nlk.plugin.curves import Curve, find_curves, line_curves
-from nlk.plugin.metrics import (TLC_CAP_S, curve_metrics, lateral_speed_mps, sdlp, straight_mask,
-                                time_to_line_crossing_s)
+from nlk.plugin.metrics import (TLC_CAP_S, curve_metrics, lateral_speed_mps, sdlp, sdlp_windows, straight_mask,
+                                time_to_line_crossing_s, window_sdlp)
 from nlk.plugin.metrics.reversals import reversal_count, reversal_rate
 from nlk.plugin.road import ReferenceLine, sections_polyline
 
@@ -27,6 +27,25 @@ def test_sdlp_of_known_signals():
     d = amp * np.sin(2 * np.pi * 0.05 * np.arange(n) / FS)                 # 3 periods in 60 s
     assert sdlp(d) == pytest.approx(amp / math.sqrt(2.0) * math.sqrt(n / (n - 1)), rel=1e-9)
     assert math.isnan(sdlp([0.4])) and math.isnan(sdlp([]))
+
+
+def test_window_sdlp_of_known_signals():
+    """Whole windows inside each run of kept samples, each about its own mean: a step of the
+    mean between windows adds nothing, and the samples after the last whole window are left out."""
+    d = np.concatenate([np.zeros(5), np.arange(10.0), 100.0 + np.arange(10.0), [7.0, -7.0]])
+    keep = np.ones(d.size, bool)
+    keep[:5] = False
+    first, var = sdlp_windows(d, keep, rate_hz=1.0, window_s=5.0)
+    np.testing.assert_array_equal(first, [5, 10, 15, 20])
+    np.testing.assert_allclose(var, 2.5, rtol=1e-12)               # var(0..4, ddof=1) = 2.5
+    assert window_sdlp(d, keep, 1.0, 5.0) == pytest.approx(math.sqrt(2.5), rel=1e-12)
+    # a dropped sample splits a run: its windows start again after it
+    keep[12] = False
+    first, _ = sdlp_windows(d, keep, 1.0, 5.0)
+    np.testing.assert_array_equal(first, [5, 13, 18])
+    # a NaN offset is not kept; no whole window gives NaN
+    assert math.isnan(window_sdlp(np.full(4, 0.1), np.ones(4, bool), 1.0, 5.0))
+    assert sdlp_windows([0.0, np.nan, 1.0, 2.0, 3.0, 4.0], np.ones(6, bool), 1.0, 5.0)[0].size == 0
 
 
 # ---------------------------------------------------------------------- time to line crossing

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("libsumo")
 
-from real_networks import drive, handbacks, table  # noqa: E402
+from real_networks import GENTLE_SDLP_RATIO, drive, gentle_sdlp_rows, handbacks, table  # noqa: E402
 
 from nlk.networks.corpus import game_dir, game_scenario, rural_road  # noqa: E402
 
@@ -46,3 +46,17 @@ def test_osm_motorway_with_ramps(tmp_path):
     # the ramps' loops (26-37 m radius smoothed) are left to SUMO, reported once per place
     hb = handbacks(res)
     assert set(hb) <= {"SHARP_SHAPE", "JUNCTION_TURN", "NO_ROOM", "STOPPED_OVER_LINE"}, hb
+
+
+@pytest.mark.skipif(not (game_dir() / "ramp.sumocfg").is_file(), reason="the SUMO wheel ships no game scenarios")
+def test_osm_motorway_kinks_excite_nothing(tmp_path):
+    """Issue 16: on the imported motorway's straights and steady curves of 500 m radius or more,
+    the egos' SDLP (10 s windows) is at most 1.3 times the profile's on the test highway at the
+    same speed, in every speed bin with 10 windows or more (measured: ratios 0.63-0.68 in three
+    bins from 20 to 32 m/s)."""
+    cfg = game_scenario("ramp", tmp_path)
+    res = drive(cfg, tmp_path / "balanced", 150.0, "balanced")
+    rows = gentle_sdlp_rows(res, "balanced")
+    assert len(rows) >= 2, rows
+    for r in rows:
+        assert r["ratio"] <= GENTLE_SDLP_RATIO, r

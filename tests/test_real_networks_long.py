@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("libsumo")
 
-from real_networks import drive, handbacks, table  # noqa: E402
+from real_networks import GENTLE_SDLP_RATIO, drive, gentle_sdlp_rows, handbacks, table  # noqa: E402
 
 from nlk.networks.corpus import game_dir, game_scenario, rural_road  # noqa: E402
 
@@ -16,6 +16,8 @@ from nlk.plugin.profiles import BUILTIN  # noqa: E402
 
 DURATION_S = 600.0
 NETWORKS = ("rural", "ramp", "A10KW")
+#: Motorways, where the SDLP on gentle road is compared with the test highway's.
+MOTORWAYS = ("ramp", "A10KW")
 
 
 def _config(name, tmp_path):
@@ -32,6 +34,7 @@ def test_corpus_acceptance(tmp_path, name):
     cfg = _config(name, tmp_path)
     alone = drive(cfg, tmp_path / "sumo", DURATION_S, None)
     failures = []
+    sdlp_cache = {}
     for profile in BUILTIN:
         res = drive(cfg, tmp_path / profile, DURATION_S, profile)
         t = table(res)
@@ -52,5 +55,12 @@ def test_corpus_acceptance(tmp_path, name):
         }
         if name == "rural":
             checks["centre line"] = bool((t.min_left_gap_m > 0).all())
+        if name in MOTORWAYS:
+            rows = gentle_sdlp_rows(res, profile, sdlp_cache)
+            for r in rows:
+                print(f"  SDLP on gentle road | {name} | {profile} | {r['bin_mps'][0]:.0f}-{r['bin_mps'][1]:.0f} m/s | "
+                      f"{r['windows']} windows | {r['sdlp_m']:.3f} m | test highway at {r['speed_mps']:.1f} m/s "
+                      f"{r['highway_sdlp_m']:.3f} m | ratio {r['ratio']:.2f}")
+            checks["kinks excite nothing"] = bool(rows) and all(r["ratio"] <= GENTLE_SDLP_RATIO for r in rows)
         failures += [f"{profile}: {k}" for k, ok in checks.items() if not ok]
     assert not failures, failures

@@ -16,6 +16,11 @@ calibration's behaviour check):
   acceleration, no curvature of the path). 0 where that side is already on or beyond the
   edge; capped at ``cap_s`` (20 s), which is also its value when the car does not move
   sideways. Per sample; a curve or a drive reports its minimum or median.
+- **SDLP over windows** (m, :func:`window_sdlp`): where drives of different length and road
+  are compared, the offset is cut into whole windows of ``window_s`` (20 s) in which every
+  sample is kept; the SDLP is the root of the mean of the windows' variances (``ddof=1``, each
+  about its own mean), so neither the drive's length nor a mean offset that changes between
+  windows (a curve cut) adds to it.
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ import numpy as np
 BODY_WIDTH_M = 1.8
 #: Largest reported time to line crossing (s); also the TLC of a car that does not move sideways.
 TLC_CAP_S = 20.0
+#: Window of :func:`window_sdlp` (s).
+SDLP_WINDOW_S = 20.0
 
 
 def sdlp(d_m) -> float:
@@ -33,6 +40,32 @@ def sdlp(d_m) -> float:
     (``ddof=1``) of the lateral offsets ``d_m`` (m); NaN for fewer than two samples."""
     d = np.asarray(d_m, float)
     return float(np.std(d, ddof=1)) if d.size > 1 else float("nan")
+
+
+def sdlp_windows(d_m, keep, rate_hz: float, window_s: float = SDLP_WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
+    """The windows of :func:`window_sdlp`: ``(first_rows, variances)`` of each whole window of
+    ``window_s`` (s) inside a run of kept samples (``keep``, bool per sample at ``rate_hz``),
+    windows laid end to end from each run's start; the variance (m^2, ``ddof=1``) is about the
+    window's own mean."""
+    d = np.asarray(d_m, float)
+    keep = np.asarray(keep, bool) & np.isfinite(d)
+    n = int(round(float(window_s) * float(rate_hz)))
+    if n < 2 or d.size < n:
+        return np.zeros(0, int), np.zeros(0)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(np.int8), [0]])))
+    first = np.concatenate([np.arange(a, b - n + 1, n) for a, b in zip(edges[0::2], edges[1::2])] + [np.zeros(0, int)])
+    first = first.astype(int)
+    if not first.size:
+        return first, np.zeros(0)
+    rows = first[:, None] + np.arange(n)[None, :]
+    return first, np.var(d[rows], axis=1, ddof=1)
+
+
+def window_sdlp(d_m, keep, rate_hz: float, window_s: float = SDLP_WINDOW_S) -> float:
+    """SDLP over whole windows of ``window_s`` (s) of kept samples (m; module docstring):
+    the root mean of the windows' variances; NaN without a whole window."""
+    _, var = sdlp_windows(d_m, keep, rate_hz, window_s)
+    return float(np.sqrt(np.mean(var))) if var.size else float("nan")
 
 
 def lateral_speed_mps(d_m, time_s, lane_index=None) -> np.ndarray:
