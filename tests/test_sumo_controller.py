@@ -610,3 +610,44 @@ def test_where_a_lane_splits_the_ego_follows_the_lane_sumo_takes(tmp_path, monke
     (tmp_path / "without").mkdir()
     _, life = _split_drive(tmp_path / "without")
     assert ("handback", R.LANE_NOT_IN_SEQUENCE) in life, life
+
+
+def test_an_ego_is_taken_over_once_sumo_has_its_body_inside_its_lane(tmp_path):
+    """A car departs with its body over the line to the next lane (``departPosLat`` 1.2 m in a
+    3.2 m lane; on the wheel's ramp network SUMO merges egos that way before they are taken
+    back). It is not taken over there, where its log would start with a lane departure and the
+    model with a swerve back: NLK waits, quietly, until SUMO has drawn its body inside the lane."""
+    from sumo_nets import plain_network
+
+    cfg = plain_network(
+        tmp_path, "wide",
+        '<node id="A" x="0" y="0"/><node id="B" x="2000" y="0"/>',
+        '<edge id="ab" from="A" to="B" numLanes="2" speed="25"/>',
+        '<vType id="car" lcStrategic="0" lcSpeedGain="0" lcKeepRight="0" maxSpeedLat="0.5"/>'
+        '<route id="r" edges="ab"/>'
+        '<vehicle id="ego" type="car" route="r" depart="0" departSpeed="max" departLane="0" departPosLat="1.2"/>',
+        step_length_s=0.1)
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log"])
+    lid = None
+    try:
+        rec = LogRecorder(tmp_path / "logs", keep=True)
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=1, recorder=rec)
+        lid = libsumo.addStepListener(c)
+        lat = []
+        for _ in range(300):
+            libsumo.simulationStep()
+            lat.append(libsumo.vehicle.getLateralLanePosition("ego"))
+        c.close()
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    assert lat[0] > 1.0                                  # it departed with its body 0.3 m over the line
+    attach = [e for e in c.events if e.vehicle == "ego" and e.kind in ("attach", "retake")]
+    assert [e.kind for e in attach] == ["attach"] and attach[0].time_s > 0.5, c.events
+    assert not [e for e in c.events if e.kind == "handback"], c.events
+    assert c.membership.deferred_over_line > 0
+    log = rec.frames()["ego"]
+    inside = 3.2 / 2 - 1.8 / 2
+    assert abs(log.lateral_offset_m.iloc[0]) <= inside + 0.05, log.lateral_offset_m.iloc[:3]
+    assert np.abs(log.lateral_offset_m).max() <= inside + 0.05

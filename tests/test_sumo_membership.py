@@ -53,6 +53,7 @@ class _Api:
         v.getLateralLanePosition = lambda vid: state[vid]["lat"]
         v.getBestLanes = lambda vid: ((state[vid]["lane"], 800.0, 0.0, state[vid]["changes"], True, ()),)
         self.vehicle = v
+        self.lane = types.SimpleNamespace(getWidth=lambda lane: 3.2)
 
 
 def _membership(state):

@@ -16,6 +16,7 @@ import zlib
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from ..driver import in_lane_limit_m
 from ..errors import NLKError
 from ..profiles import Profile, load_profile
 from ..vehicle import VehicleParams
@@ -151,6 +152,8 @@ class Membership:
         self.handed: dict = {}      # id -> Handed
         self._decided: dict = {}    # id -> profile or None (not an ego)
         self._lcmode: dict = {}     # id -> SUMO's lane-change mode before NLK took it
+        #: take-overs put off because SUMO had the body over a line of its lane (see admit)
+        self.deferred_over_line = 0
 
     # ------------------------------------------------------------------ profiles
     def profile(self, spec) -> Profile:
@@ -216,7 +219,8 @@ class Membership:
     def admit(self, ids, profs, t: float, route_of, chain_from) -> list:
         """Read the vehicles ``ids`` to be taken over (profiles ``profs``) and return those fit
         to steer as :class:`Admitted`, SUMO's own lane changing switched off for them; the
-        others are left to SUMO (one warning, or quietly while they are slow).
+        others are left to SUMO (one warning, or quietly while they are slow or while SUMO has
+        the body over a line of its lane: ``deferred_over_line`` counts those).
         ``route_of(vid, lane)`` gives (route, index) or (None, None), ``chain_from(lane,
         route, index, prefer=)`` the lane sequence (through the lanes SUMO will take)."""
         V, refused = self.api.vehicle, self.reads.refused
@@ -238,6 +242,12 @@ class Membership:
                 why = HandbackReason.ON_JUNCTION.handback(lane=lane)
             elif sp < self.settings.resume_speed_mps:
                 self.handed[vid] = Handed(prof, HandbackReason.SLOW, t - 1.0)   # quietly: taken when it is moving
+                continue
+            elif abs(lat) > in_lane_limit_m(self.api.lane.getWidth(lane), width, 0.0):
+                # SUMO has its body over a line of its lane (its own lane change or merge under
+                # way): taken when the body is inside the lane, not started with a departure
+                self.deferred_over_line += 1
+                self.handed.setdefault(vid, Handed(prof, HandbackReason.SLOW, t - 1.0))
                 continue
             route, ri = (None, None) if why else route_of(vid, lane)
             if why is None and route is None:
