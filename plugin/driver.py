@@ -193,13 +193,11 @@ class PathParams:
 FULL_CUT_TURN_RAD = 0.35
 
 #: Length scale (m, the standard deviation of a Gaussian) over which the preferred path is
-#: smoothed after it is held within the lane's room (:func:`path_limits`). Held there, a path
-#: that cuts deeper than the room has corners where it meets the limits, and where two curves
-#: follow closely its keyframes crowd; the anticipatory steering reads the path's curvature,
-#: so each corner was a steering pulse (on a road of reverse curves the aggressive profile
-#: reached 219 deg/s and a jaggedness of 1.6 deg without noise, against 20 deg/s and 0.21 deg
-#: smoothed). At 12 m a path step of 1 m needs at most about 1.5 m/s^2 more lateral
-#: acceleration at 30 m/s; a curve's keyframes, 25 m and more apart, are left as they are.
+#: smoothed after it is held within the lane's room (:func:`path_limits`): held there, a path
+#: that cuts deeper than the room has corners, and the anticipatory steering, which reads the
+#: path's curvature, would turn each into a steering pulse. At 12 m a path step of 1 m needs
+#: at most about 1.5 m/s^2 more lateral acceleration at 30 m/s; a curve's keyframes, 25 m and
+#: more apart, keep their shape.
 PATH_SMOOTHING_M = 12.0
 
 

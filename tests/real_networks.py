@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from nlk.plugin.logs.geometry import build_geometry
-from nlk.plugin.metrics import sdlp_windows
+from nlk.plugin.metrics import SDLP_WINDOW_S, sdlp_windows
 from nlk.plugin.metrics.departures import episodes, lane_events
 
 #: Issue 16's "kinks excite nothing": SDLP on straights and curves of at least this radius (m)...
@@ -20,14 +20,13 @@ GENTLE_RADIUS_M = 500.0
 #: ... at most this many times the profile's SDLP on the test highway at the same speed ...
 GENTLE_SDLP_RATIO = 1.3
 #: ... compared in speed bins this wide (m/s) from MIN_SPEED_MPS that hold at least MIN_WINDOWS
-#: windows of GENTLE_WINDOW_S (s) ...
+#: windows (metrics.SDLP_WINDOW_S) ...
 SPEED_BIN_MPS = 4.0
 MIN_SPEED_MPS = 12.0
 MIN_WINDOWS = 10
-GENTLE_WINDOW_S = 10.0
 #: ... on steady road: the curvature changes by at most this much within a window (1/m), so
 #: a window is on a straight or inside one curve, not across a curve's entry, where the cut
-#: moves the offset on purpose (the test highway's 400 m straights hold one 10 s window).
+#: moves the offset on purpose (the test highway's 400 m straights hold about one window).
 STEADY_CURVATURE_RANGE = 1.0 / 1000.0
 
 @dataclass
@@ -138,7 +137,7 @@ def gentle_windows(res: Drive) -> tuple[np.ndarray, np.ndarray]:
     the egos' logs on gentle road; the offset is the one of the log's own road geometry."""
     speeds, var = [], []
     for p, df in res.logs.items():
-        if len(df) < 2 or df.time_s.iloc[-1] - df.time_s.iloc[0] < GENTLE_WINDOW_S + 3.0:
+        if len(df) < 2 or df.time_s.iloc[-1] - df.time_s.iloc[0] < SDLP_WINDOW_S + 3.0:
             continue    # no whole window after the take-over
         geo = build_geometry(p, full=False)
         sp, v = _steady_windows(geo)
@@ -148,10 +147,10 @@ def gentle_windows(res: Drive) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _steady_windows(geo) -> tuple[np.ndarray, np.ndarray]:
-    """Mean speed and offset variance of the GENTLE_WINDOW_S windows of ``geo`` on gentle,
+    """Mean speed and offset variance of the SDLP windows of ``geo`` on gentle,
     steady road (STEADY_CURVATURE_RANGE)."""
-    first, v = sdlp_windows(geo.d, _gentle_keep(geo), geo.rate_hz, GENTLE_WINDOW_S)
-    n = int(round(GENTLE_WINDOW_S * geo.rate_hz))
+    first, v = sdlp_windows(geo.d, _gentle_keep(geo), geo.rate_hz, SDLP_WINDOW_S)
+    n = int(round(SDLP_WINDOW_S * geo.rate_hz))
     if not first.size:
         return np.zeros(0), np.zeros(0)
     rows = first[:, None] + np.arange(n)[None, :]

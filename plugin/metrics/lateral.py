@@ -17,10 +17,11 @@ calibration's behaviour check):
   edge; capped at ``cap_s`` (20 s), which is also its value when the car does not move
   sideways. Per sample; a curve or a drive reports its minimum or median.
 - **SDLP over windows** (m, :func:`window_sdlp`): where drives of different length and road
-  are compared, the offset is cut into whole windows of ``window_s`` (20 s) in which every
+  are compared, the offset is cut into whole windows of ``window_s`` (10 s) in which every
   sample is kept; the SDLP is the root of the mean of the windows' variances (``ddof=1``, each
   about its own mean), so neither the drive's length nor a mean offset that changes between
-  windows (a curve cut) adds to it.
+  windows (a curve cut) adds to it. 10 s is about one window on each of the test highway's
+  400 m straights at motorway speed.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ BODY_WIDTH_M = 1.8
 #: Largest reported time to line crossing (s); also the TLC of a car that does not move sideways.
 TLC_CAP_S = 20.0
 #: Window of :func:`window_sdlp` (s).
-SDLP_WINDOW_S = 20.0
+SDLP_WINDOW_S = 10.0
 
 
 def sdlp(d_m) -> float:
@@ -53,8 +54,8 @@ def sdlp_windows(d_m, keep, rate_hz: float, window_s: float = SDLP_WINDOW_S) -> 
     if n < 2 or d.size < n:
         return np.zeros(0, int), np.zeros(0)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(np.int8), [0]])))
-    first = np.concatenate([np.arange(a, b - n + 1, n) for a, b in zip(edges[0::2], edges[1::2])] + [np.zeros(0, int)])
-    first = first.astype(int)
+    runs = zip(edges[0::2], edges[1::2])
+    first = np.concatenate([np.arange(a, b - n + 1, n) for a, b in runs] + [np.zeros(0, int)]).astype(int)
     if not first.size:
         return first, np.zeros(0)
     rows = first[:, None] + np.arange(n)[None, :]
