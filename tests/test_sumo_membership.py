@@ -199,3 +199,25 @@ def test_a_vehicle_gone_before_it_is_read_is_left_to_sumo_with_one_warning(caplo
         for lid in lids:
             libsumo.removeStepListener(lid)
         libsumo.close()
+
+
+def test_take_over_waits_for_the_body_inside_its_lane():
+    """A 1.8 m car 0.9 m off the centre of a 3.2 m lane has its body over a line: put off
+    quietly (counted, no event), as is a 3.3 m wide load off-centre; the same wide load
+    centred is taken, since no position puts it inside."""
+    state = {"over": {"lane": "e_0", "speed": 30.0, "lat": 0.9, "changes": 0},
+             "inside": {"lane": "e_0", "speed": 30.0, "lat": 0.6, "changes": 0},
+             "wide_off": {"lane": "e_0", "speed": 30.0, "lat": 0.3, "changes": 0},
+             "wide_centred": {"lane": "e_0", "speed": 30.0, "lat": 0.0, "changes": 0}}
+    m = _membership(state)
+    V = m.api.vehicle
+    V.getLength = lambda vid: 4.5
+    V.getWidth = lambda vid: 3.3 if vid.startswith("wide") else 1.8
+    V.getLaneChangeMode = lambda vid: 1621
+    V.setLaneChangeMode = lambda vid, mode: None
+    chain = types.SimpleNamespace(starts=[0.0], factors=[1.0])
+    prof = m.profiles[0]
+    got = m.admit(list(state), [prof] * 4, 7.0, lambda vid, lane: (("r",), 0), lambda *a, **k: chain)
+    assert [a.vid for a in got] == ["inside", "wide_centred"]
+    assert m.deferred_over_line == 2 and m.events == []
+    assert m.handed["over"].reason is R.SLOW and m.handed["wide_off"].reason is R.SLOW

@@ -118,6 +118,11 @@ class Admitted(NamedTuple):
     vehicle: VehicleParams  # its profile's vehicle with SUMO's body (width and length)
 
 
+#: Lateral offset (m) within which a vehicle whose body is wider than its lane counts as
+#: inside it for a take-over (:meth:`Membership.admit`): centred, up to rounding.
+OVER_LINE_SLACK_M = 0.05
+
+
 class Membership:
     """The egos' comings and goings.
 
@@ -243,9 +248,10 @@ class Membership:
             elif sp < self.settings.resume_speed_mps:
                 self.handed[vid] = Handed(prof, HandbackReason.SLOW, t - 1.0)   # quietly: taken when it is moving
                 continue
-            elif abs(lat) > in_lane_limit_m(self.api.lane.getWidth(lane), width, 0.0):
+            elif abs(lat) > max(float(in_lane_limit_m(self.api.lane.getWidth(lane), width, 0.0)), OVER_LINE_SLACK_M):
                 # SUMO has its body over a line of its lane (its own lane change or merge under
-                # way): taken when the body is inside the lane, not started with a departure
+                # way): taken when the body is inside the lane, not started with a departure (a
+                # body wider than its lane, when it is centred)
                 self.deferred_over_line += 1
                 self.handed.setdefault(vid, Handed(prof, HandbackReason.SLOW, t - 1.0))
                 continue
