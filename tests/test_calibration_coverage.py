@@ -5,7 +5,7 @@ parameter of the fit moved by 0.3 of its spread between drivers, a stable loop),
 its reference human on the four-curve road of test_calib_fit.py, fits it from the built-in
 starts and counts, over the parameters the fit reports as determined, how many 95 %
 intervals hold the driver's true value (the reference human's delay and lag included). The
-issue's floor is 90 % over 20 round trips (``-m long``; measured 178 of 190, 93.7 %; the misses
+issue's floor is 90 % over 20 round trips (``-m long``; measured 168 of 174, 96.6 %; the misses
 are mostly ``cut_m`` of aggressive drivers, fitted shallower than drawn); the default suite runs one.
 """
 
