@@ -646,7 +646,7 @@ def test_an_ego_is_taken_over_once_sumo_has_its_body_inside_its_lane(tmp_path):
     attach = [e for e in c.events if e.vehicle == "ego" and e.kind in ("attach", "retake")]
     assert [e.kind for e in attach] == ["attach"] and attach[0].time_s > 0.5, c.events
     assert not [e for e in c.events if e.kind == "handback"], c.events
-    assert c.membership.deferred_over_line > 0
+    assert c.counters["deferred_over_line"] > 0
     log = rec.frames()["ego"]
     inside = 3.2 / 2 - 1.8 / 2
     assert abs(log.lateral_offset_m.iloc[0]) <= inside + 0.05, log.lateral_offset_m.iloc[:3]

@@ -219,5 +219,5 @@ def test_take_over_waits_for_the_body_inside_its_lane():
     prof = m.profiles[0]
     got = m.admit(list(state), [prof] * 4, 7.0, lambda vid, lane: (("r",), 0), lambda *a, **k: chain)
     assert [a.vid for a in got] == ["inside", "wide_centred"]
-    assert m.deferred_over_line == 2 and m.events == []
+    assert m.counters["deferred_over_line"] == 2 and m.events == []
     assert m.handed["over"].reason is R.SLOW and m.handed["wide_off"].reason is R.SLOW

@@ -175,7 +175,10 @@ class NLKController(StepListener):
             intent_hz=float(intent_hz), accept_headway_s=float(accept_headway_s),
             lateral_tolerance_m=float(lateral_tolerance_m), stop_speed_mps=float(stop_speed_mps),
             resume_speed_mps=float(resume_speed_mps), curve_accel_mps2=float(curve_accel_mps2))
-        self.membership = Membership(self.api, self.reads, s, profiles, egos)
+        self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "lane_changes_aborted": 0,
+                         "neighbour_caps": 0, "curve_slowdowns": 0, "deferred_over_line": 0,
+                         "wall_update_s": 0.0, "wall_core_s": 0.0}
+        self.membership = Membership(self.api, self.reads, s, profiles, egos, self.counters)
         self.profiles, self.wanted = self.membership.profiles, self.membership.wanted
         self.recorder = recorder
         self.lines = RoadLines(1.0)
@@ -183,9 +186,6 @@ class NLKController(StepListener):
         self.fleet: Fleet | None = None
         self.table = EgoTable()
         self.events: list[Event] = self.membership.events
-        self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "lane_changes_aborted": 0,
-                         "neighbour_caps": 0, "curve_slowdowns": 0,
-                         "wall_update_s": 0.0, "wall_core_s": 0.0}
         self.anchoring = Anchoring(self.api, self.net, self.table, self.events, s)
         self.wishes = WishReader(self.net, self._hot)
         self.gaps = GapJudge(self.net, self.reads, self.table, s.accept_headway_s)

@@ -140,7 +140,7 @@ class Membership:
         As :class:`~nlk.plugin.sumo.controller.NLKController` takes them.
     """
 
-    def __init__(self, api, reads, settings, profiles, egos) -> None:
+    def __init__(self, api, reads, settings, profiles, egos, counters: dict | None = None) -> None:
         self.api = api
         self.reads = reads
         self.settings = settings
@@ -157,8 +157,10 @@ class Membership:
         self.handed: dict = {}      # id -> Handed
         self._decided: dict = {}    # id -> profile or None (not an ego)
         self._lcmode: dict = {}     # id -> SUMO's lane-change mode before NLK took it
-        #: take-overs put off because SUMO had the body over a line of its lane (see admit)
-        self.deferred_over_line = 0
+        #: the controller's counters; ``deferred_over_line``: take-overs put off because SUMO had
+        #: the body over a line of its lane (see admit)
+        self.counters = {} if counters is None else counters
+        self.counters.setdefault("deferred_over_line", 0)
 
     # ------------------------------------------------------------------ profiles
     def profile(self, spec) -> Profile:
@@ -225,7 +227,7 @@ class Membership:
         """Read the vehicles ``ids`` to be taken over (profiles ``profs``) and return those fit
         to steer as :class:`Admitted`, SUMO's own lane changing switched off for them; the
         others are left to SUMO (one warning, or quietly while they are slow or while SUMO has
-        the body over a line of its lane: ``deferred_over_line`` counts those).
+        the body over a line of its lane: ``counters["deferred_over_line"]`` counts those).
         ``route_of(vid, lane)`` gives (route, index) or (None, None), ``chain_from(lane,
         route, index, prefer=)`` the lane sequence (through the lanes SUMO will take)."""
         V, refused = self.api.vehicle, self.reads.refused
@@ -252,7 +254,7 @@ class Membership:
                 # SUMO has its body over a line of its lane (its own lane change or merge under
                 # way): taken when the body is inside the lane, not started with a departure (a
                 # body wider than its lane, when it is centred)
-                self.deferred_over_line += 1
+                self.counters["deferred_over_line"] += 1
                 self.handed.setdefault(vid, Handed(prof, HandbackReason.SLOW, t - 1.0))
                 continue
             route, ri = (None, None) if why else route_of(vid, lane)
