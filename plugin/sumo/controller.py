@@ -43,7 +43,6 @@ import numpy as np
 from traci import StepListener
 
 from .. import kernel
-from ..driver import in_lane_limit_m
 from ..fleet import Fleet, _rows_kept
 from ..road import RoadLines
 from .anchoring import Anchoring
@@ -52,7 +51,7 @@ from .frames import model_to_sumo, sumo_to_model
 from .gaps import GapJudge
 from .lane_changes import LaneChanges
 from .lanes import LaneNetwork
-from .membership import PARAM_KEY, Event, HandbackReason, Membership
+from .membership import PARAM_KEY, Event, HandbackReason, Membership, body_over_line
 from .curve_speed import slow_for_curves
 from .settings import AdapterSettings
 from .sumo_io import SIM_VARS, VAR_ARRIVED, VAR_DEPARTED, VAR_TELEPORT_START, StepReads, api_module, hot_calls
@@ -562,7 +561,7 @@ class NLKController(StepListener):
                 continue
             d = float(lateral(tab.ids[i]))
             w = net.lane(lanes[i]).width
-            if abs(d) > in_lane_limit_m(w, float(tab.body_width_m[i]), 0.0):
+            if body_over_line(d, w, float(tab.body_width_m[i])):
                 out.append((i, HandbackReason.STOPPED_OVER_LINE.handback(offset_m=d, width_m=w)))
         return out
 

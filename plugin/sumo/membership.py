@@ -119,8 +119,15 @@ class Admitted(NamedTuple):
 
 
 #: Lateral offset (m) within which a vehicle whose body is wider than its lane counts as
-#: inside it for a take-over (:meth:`Membership.admit`): centred, up to rounding.
+#: inside it (:func:`body_over_line`): centred, up to rounding.
 OVER_LINE_SLACK_M = 0.05
+
+
+def body_over_line(offset_m: float, lane_width_m: float, body_width_m: float) -> bool:
+    """Whether a body ``body_width_m`` wide at SUMO's lateral offset ``offset_m`` from its lane's
+    centre reaches over a line of its lane (``lane_width_m``; all m). A body wider than its lane
+    is over a line only when it is off centre by more than :data:`OVER_LINE_SLACK_M`."""
+    return abs(offset_m) > max(float(in_lane_limit_m(lane_width_m, body_width_m, 0.0)), OVER_LINE_SLACK_M)
 
 
 class Membership:
@@ -159,8 +166,7 @@ class Membership:
         self._lcmode: dict = {}     # id -> SUMO's lane-change mode before NLK took it
         #: the controller's counters; ``deferred_over_line``: take-overs put off because SUMO had
         #: the body over a line of its lane (see admit)
-        self.counters = {} if counters is None else counters
-        self.counters.setdefault("deferred_over_line", 0)
+        self.counters = {"deferred_over_line": 0} if counters is None else counters
 
     # ------------------------------------------------------------------ profiles
     def profile(self, spec) -> Profile:
@@ -250,7 +256,7 @@ class Membership:
             elif sp < self.settings.resume_speed_mps:
                 self.handed[vid] = Handed(prof, HandbackReason.SLOW, t - 1.0)   # quietly: taken when it is moving
                 continue
-            elif abs(lat) > max(float(in_lane_limit_m(self.api.lane.getWidth(lane), width, 0.0)), OVER_LINE_SLACK_M):
+            elif body_over_line(lat, self.api.lane.getWidth(lane), width):
                 # SUMO has its body over a line of its lane (its own lane change or merge under
                 # way): taken when the body is inside the lane, not started with a departure (a
                 # body wider than its lane, when it is centred)
