@@ -544,6 +544,55 @@ def test_an_ego_shies_away_from_a_car_moving_over_beside_it():
     assert gap_without < 0.1 and collisions_without > 0, (gap_without, collisions_without)
 
 
+
+def _passed_within_the_lane(clear: bool, seed: int = 6):
+    """A narrow ego (1.0 m, at 25 m/s) comes up behind a narrow SUMO car (20 m/s) that keeps
+    1.1 m left of the centre of the same lane: SUMO's sub-lane model then passes it within the
+    lane. Returns the smallest lateral gap between their bodies while abreast (m; inf if never
+    abreast), the collisions, whether the ego got past the car, and the controller."""
+    cfg = test_highway_files()["config"]
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn"])
+    lid = None
+    try:
+        V = libsumo.vehicle
+        V.add("car", "highway", typeID="ego75", depart="0", departLane="0", departPos="160", departSpeed="20")
+        V.add("ego", "highway", typeID="ego75", depart="0", departLane="0", departPos="100", departSpeed="25")
+        for v, vmax in (("car", 20.0), ("ego", 25.0)):
+            V.setWidth(v, 1.0)
+            V.setMaxSpeed(v, vmax)
+            V.setLaneChangeMode(v, 0)
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=seed)
+        if not clear:
+            c.lane_changes.keep_clear_of_neighbours = lambda *a: None
+        lid = libsumo.addStepListener(c)
+        gap, collisions, passed = np.inf, 0, False
+        for k in range(300):
+            V.setLateralLanePosition("car", 1.1 * min(0.05 * k, 1.0))
+            libsumo.simulationStep()
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            if V.getLaneID("ego") == V.getLaneID("car"):
+                ahead = V.getLanePosition("car") - V.getLanePosition("ego")
+                passed = passed or ahead < -5.0
+                if abs(ahead) < 5.0:
+                    gap = min(gap, (V.getLateralLanePosition("car") - 0.5) - (V.getLateralLanePosition("ego") + 0.5))
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return gap, collisions, passed, c
+
+
+def test_an_ego_keeps_clear_of_a_car_it_passes_within_its_lane():
+    """In the sub-lane model SUMO passes a car that keeps to one side of the ego's own lane
+    without a lane change: the ego keeps most of SUMO's lateral gap (minGapLat 0.6 m) to it
+    while abreast, as from a car on the lane beside; without the rule it passes within
+    centimetres (here, seed 6: 0.02 m)."""
+    gap, collisions, passed, c = _passed_within_the_lane(True)
+    assert passed and gap > 0.45 and collisions == 0, (passed, gap)
+    assert c.counters["neighbour_caps"] > 0
+    gap_without, _, _, _ = _passed_within_the_lane(False)
+    assert gap_without < 0.2, gap_without
+
 def _split_drive(tmp_path):
     """An ego on the right lane of a 2-lane road where a lane is added on the right (its lane
     splits: straight on, or onto the new lane), its route leaving by an exit from that new

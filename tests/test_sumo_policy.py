@@ -4,6 +4,9 @@ them are in tests/test_sumo_controller.py and tests/test_sumo_gaps.py."""
 
 import math
 
+import numpy as np
+from numpy.testing import assert_allclose
+
 import pytest
 
 from nlk.plugin.sumo import lane_change_policy as P
@@ -227,6 +230,35 @@ def test_beside_bound_keeps_the_gap_to_the_body_beside():
     lo = P.beside_bound_m(-1, 3.5, 3.75, +0.2, 2.5, 1.8, 0.6)
     assert lo == pytest.approx(-(1.75 + 1.875 - 0.2 - 1.25) + 0.6 + 0.9)
 
+
+
+def test_side_in_lane_tells_a_car_beside_from_one_in_line():
+    # the ego (1.0 m) at the centre; a 1.0 m car 1.1 m to the left: beside, on the left
+    assert P.side_in_lane(1.1, 1.0, 0.0, 1.0) == 1
+    # the same car seen by an ego 0.6 m left of the centre: their bodies overlap, in line
+    assert P.side_in_lane(1.1, 1.0, 0.6, 1.0) == 0
+    # a 2.5 m truck 1.9 m to the right of a 1.8 m ego: 0.25 m apart, beside on the right
+    assert P.side_in_lane(-1.9, 2.5, 0.25, 1.8) == -1
+    # a car in the same lane beside: its bound is the beside bound with no lane widths
+    hi = P.beside_bound_m(+1, 0.0, 0.0, 1.1, 1.0, 1.0, 0.6)
+    assert hi == pytest.approx(1.1 - 0.5 - 0.6 - 0.5)
+
+
+def test_a_body_beside_outranks_the_cap_at_a_lane_line():
+    inf = np.inf
+    # a lane line on the left capped at +0.1 m (a busy lane), a truck on the right needing
+    # the ego at +0.5 m: the ego goes to +0.5 m, not beyond
+    lo, hi = P.body_caps(np.array([-inf]), np.array([0.1]), np.array([0.5]), np.array([inf]))
+    assert_allclose(np.r_[lo, hi], [0.5, 0.5], atol=1e-12)
+    # no conflict: the tighter of each pair
+    lo, hi = P.body_caps(np.array([-0.3]), np.array([0.1]), np.array([-0.6]), np.array([0.05]))
+    assert_allclose(np.r_[lo, hi], [-0.3, 0.05], atol=1e-12)
+    # bodies on both sides closer than both gaps: the middle between their bounds
+    lo, hi = P.body_caps(np.array([-inf]), np.array([inf]), np.array([0.4]), np.array([-0.2]))
+    assert_allclose(np.r_[lo, hi], [0.1, 0.1], atol=1e-12)
+    # nothing beside: the lane-line caps unchanged
+    lo, hi = P.body_caps(np.array([-0.2]), np.array([inf]), np.array([-inf]), np.array([inf]))
+    assert_allclose(np.r_[lo, hi], [-0.2, inf], atol=1e-12)
 
 def test_continuation_is_the_best_lanes_of_the_vehicle_s_lane():
     best = (("e_0", 500.0, 0.0, 0, True, ("e_0", "f_0", "g_1")), ("e_1", 300.0, 0.0, -1, True, ("e_1", "f_2")))

@@ -24,6 +24,8 @@ import enum
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from traci import constants as tc
 
 # SUMO's lane-change state bits (the same in libsumo and TraCI)
@@ -275,10 +277,38 @@ def beside_bound_m(side: int, lane_width_m: float, other_width_m: float, lateral
     to its right) lateral offset from its lane's centre (m, + left) at which its body
     (``ego_width_m``) keeps ``clearance_m`` from the body (``width_m``) of a vehicle on the
     lane beside (``other_width_m`` wide; the ego's lane ``lane_width_m``) at SUMO's lateral
-    offset ``lateral_m`` from that lane's centre."""
+    offset ``lateral_m`` from that lane's centre. For a vehicle beside on the ego's own lane
+    (:func:`side_in_lane`) both widths are 0."""
     centre = side * 0.5 * (lane_width_m + other_width_m) + lateral_m
     edge = centre - side * 0.5 * width_m
     return edge - side * (clearance_m + 0.5 * ego_width_m)
+
+
+def body_caps(cap_low_m, cap_high_m, body_low_m, body_high_m) -> tuple:
+    """The offset caps (m, arrays) once the bounds from the bodies beside (``body_low_m``,
+    ``body_high_m``: :func:`beside_bound_m`, -inf / inf where none) are added to the caps at
+    the lane lines (``cap_low_m``, ``cap_high_m``: a lane beside too busy to cut into).
+
+    Where the bodies squeeze the ego from both sides, it keeps the middle. A body outranks a
+    lane line: where the gap to a body needs the ego beyond a lane-line cap, it moves as far
+    as the gap needs and no further (both caps at that bound)."""
+    lo, hi = np.asarray(body_low_m, float), np.asarray(body_high_m, float)
+    squeezed = lo > hi                      # (only where both are finite)
+    with np.errstate(invalid="ignore"):
+        mid = 0.5 * (lo + hi)
+    lo, hi = np.where(squeezed, mid, lo), np.where(squeezed, mid, hi)
+    return (np.minimum(np.maximum(cap_low_m, lo), hi), np.maximum(np.minimum(cap_high_m, hi), lo))
+
+
+def side_in_lane(lateral_m: float, width_m: float, ego_lateral_m: float, ego_width_m: float) -> int:
+    """Which side of the ego (+1 left, -1 right) a vehicle on the ego's own lane is on, from
+    SUMO's lateral offsets of both (m, + left) and their widths (m): 0 when their bodies
+    overlap laterally (a leader or follower in line, not a vehicle beside; in SUMO's sub-lane
+    model a vehicle beside may share the lane, passing half over a line)."""
+    apart = lateral_m - ego_lateral_m
+    if abs(apart) < 0.5 * (width_m + ego_width_m):
+        return 0
+    return 1 if apart > 0.0 else -1
 
 
 def lane_busy(vehicles, p_m: float, speed_mps: float, ego: str) -> bool:

@@ -18,7 +18,7 @@ from .. import kernel
 from ..fleet import MIN_RAMP_M
 from .frames import model_to_sumo
 from .lane_change_policy import (GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR, alongside, beside_bound_m, ease_off,
-                                 continuation, held_want, lane_busy,
+                                 continuation, held_want, lane_busy, side_in_lane, body_caps,
                                  room_for_changes, route_room, when_blocked)
 from .membership import Event, HandbackReason
 
@@ -95,9 +95,10 @@ class LaneChanges:
     def keep_clear_of_neighbours(self, fleet, glance, lanes, pos) -> None:
         """Egos keep SUMO's lateral gap (their vType's ``minGapLat``) to the bodies of the
         vehicles beside them, or that they close in on, on the lanes to the left and right
-        (:func:`alongside`: a SUMO vehicle driving half over the line, a wide truck), as SUMO's
-        own vehicles keep it and
-        a person shies away: the offset cap of :meth:`keep_out_of_occupied_lanes` is
+        (:func:`alongside`: a SUMO vehicle driving half over the line, a wide truck) and on
+        their own lane (:func:`side_in_lane`: in the sub-lane model a SUMO vehicle passes an
+        ego that keeps off its lane's centre within the lane), as SUMO's own vehicles keep it
+        and a person shies away: the offset cap of :meth:`keep_out_of_occupied_lanes` is
         tightened so that the aimed body keeps the gap (where both sides squeeze it, the
         middle). Judged at each ego's glance (``glance``, bool per ego), after that method."""
         tab = self.table
@@ -126,6 +127,16 @@ class LaneChanges:
                         hi = min(hi, b)
                     else:
                         lo = max(lo, b)
+            own = alongside(reads.lane_vehicles(lane), p, length_e, v, ids[i], length_of, reads.speed_of)
+            if own:
+                lat_e = reads.lateral_of(ids[i])
+                for nid in own:
+                    lat, w = reads.lateral_of(nid), reads.vinfo(nid)[3]
+                    side = side_in_lane(lat, w, lat_e, width_e)
+                    if side > 0:
+                        hi = min(hi, beside_bound_m(side, 0.0, 0.0, lat, w, width_e, clear))
+                    elif side < 0:
+                        lo = max(lo, beside_bound_m(side, 0.0, 0.0, lat, w, width_e, clear))
             if lo > -inf or hi < inf:
                 rows.append(i)
                 lows.append(lo)
@@ -136,12 +147,8 @@ class LaneChanges:
         # SUMO's offsets are from its lane centre, the model's from its line: d = d_sumo + offset
         co = self.net.centre_offset_m(fleet.line[r], fleet.s_m[r])
         lo, hi = np.array(lows) + co, np.array(highs) + co
-        mid = 0.5 * (lo + hi)
-        squeezed = lo > hi
-        lo, hi = np.where(squeezed, mid, lo), np.where(squeezed, mid, hi)
         cap = fleet.offset_cap_m
-        cap[r, 0] = np.maximum(cap[r, 0], lo)
-        cap[r, 1] = np.minimum(cap[r, 1], hi)
+        cap[r, 0], cap[r, 1] = body_caps(cap[r, 0], cap[r, 1], lo, hi)
         self.counters["neighbour_caps"] += len(rows)
 
     def _length_of(self, vid: str) -> float:
