@@ -41,6 +41,9 @@ HINT_WINDOW_M = 50.0
 #: across: at walking pace a person still steers across over some car lengths, not within one
 #: (a 6 s change at 0.6 m/s would be 3.6 m, a swerve at full lock).
 MIN_RAMP_M = 15.0
+#: Below this share of a ramp left (1 - smootherstep) a cap change ends the ramp instead of
+#: being folded into it (:meth:`Fleet.keep_aim_through_caps`).
+RAMP_LEFT_MIN = 0.05
 
 
 def _rows_kept(n: int, removed) -> np.ndarray:
@@ -340,6 +343,31 @@ class Fleet:
         self.s_m[idx], self.d_m[idx] = s, d
         self._extra_s0[idx] += s - s_old
         self._assign_paths(idx)
+
+    def aim_now_m(self, idx) -> np.ndarray:
+        """The aim (m) of vehicles ``idx`` where their path preview looks now: preferred offset
+        plus wander, within the path's limits and the offset caps, plus any remaining ramp."""
+        idx = np.asarray(idx, int)
+        s = self.s_m[idx] + self._path_lead[idx] * self._speed[idx]
+        return self._aim_offset(s, idx, self.driver.wander_m[idx])
+
+    def keep_aim_through_caps(self, idx, before_m) -> None:
+        """Vehicles ``idx`` easing to their path (a ramp left from a take-over, :meth:`place`
+        with ``ease_s``) whose offset caps just changed keep the aim they had (``before_m``,
+        their :meth:`aim_now_m` before the change) and ease from it to the new one over what
+        is left of the ramp; without this the ramp, measured from the path as it was capped
+        then, would jump by the change. Vehicles with no ramp left step to the new aim, as
+        for any change of their caps."""
+        idx = np.asarray(idx, int)
+        if not idx.size or not self._extra_from[idx].any():
+            return
+        s = self.s_m[idx] + self._path_lead[idx] * self._speed[idx]
+        left = 1.0 - smootherstep((s - self._extra_s0[idx]) / self._extra_len[idx])
+        jump = self.aim_now_m(idx) - np.asarray(before_m, float)
+        easing = (self._extra_from[idx] != 0.0) & (np.abs(jump) > 1e-9)
+        fold = easing & (left > RAMP_LEFT_MIN)
+        self._extra_from[idx[fold]] -= jump[fold] / left[fold]
+        self._extra_from[idx[easing & ~fold]] = 0.0
 
     def extra_offset_at(self, s_m, idx=None) -> np.ndarray:
         """The remaining lane-change offset (m) of vehicles ``idx`` at arc lengths ``s_m``."""

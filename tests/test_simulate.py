@@ -108,3 +108,34 @@ def test_place_from_a_recorded_state(road):
     assert_allclose(dbeta, 0.0, rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="give both yaw_rate_radps and steering_rad"):
         f.place(400.0, 0.0, 0.0, 25.0, yaw_rate_radps=0.01)
+
+
+@pytest.mark.parametrize("kern", ["numpy", "compiled"])
+def test_a_cap_during_the_take_over_ease_keeps_the_aim(road, kern):
+    """A vehicle taken over 1 m left of its path eases to it (``place`` with ``ease_s``). A cap
+    that moves its path (a lane beside turns busy) during that ease would make the aim jump by
+    the change; ``keep_aim_through_caps`` keeps the aim where it was and eases it to the capped
+    path over the rest of the ramp."""
+    import dataclasses
+
+    from nlk.plugin.profiles import load_profile
+
+    quiet = load_profile("balanced")
+    quiet = dataclasses.replace(quiet, driver=quiet.driver.replace(noise_std_deg=0.0, wander_std_m=0.0))
+    f = Fleet(road.lines, [quiet], [road.id], seed=1, kernel=kern)
+    f.place(100.0, 1.0, 0.0, 25.0, ease_s=6.0)
+    for _ in range(100):                       # 1 s of the 6 s ease
+        f.step(25.0)
+    before = f.aim_now_m([0])
+    assert 0.5 < before[0] < 1.0
+    f.offset_cap_m[0] = (-np.inf, -0.4)        # the path (0 on this straight) capped at -0.4 m
+    assert_allclose(f.aim_now_m([0]) - before, -0.4, atol=1e-6)     # the jump the fold removes
+    f.keep_aim_through_caps([0], before)
+    assert_allclose(f.aim_now_m([0]), before, rtol=0, atol=1e-9)
+    aims = []
+    for _ in range(700):                       # the rest of the ramp and beyond, on the straight
+        f.step(25.0)
+        aims.append(f.aim_now_m([0])[0])
+    assert np.max(np.abs(np.diff(aims))) < 0.01                        # no step (per 10 ms)
+    assert_allclose(aims[-1], -0.4, rtol=0, atol=1e-9)                 # at the capped path
+    assert abs(f.d_m[0] + 0.4) < 0.1

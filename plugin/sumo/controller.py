@@ -394,8 +394,12 @@ class NLKController(StepListener):
         # SUMO or requested
         glance = self.wishes.glance_due(self.counters["steps"], tab.n)
         lc = self.lane_changes
+        # (an ego still easing in from its take-over keeps its aim through a new cap)
+        judged = (glance & ~tab.changing).nonzero()[0]
+        aims = fleet.aim_now_m(judged)
         lc.keep_out_of_occupied_lanes(fleet, glance, lanes, pos)
         lc.keep_clear_of_neighbours(fleet, glance, lanes, pos)
+        fleet.keep_aim_through_caps(judged, aims)
         if settings.curve_accel_mps2 > 0.0:
             g = glance.nonzero()[0]
             slow_for_curves(self.api, self.lines, [tab.ids[i] for i in g.tolist()], fleet.line[g], fleet.s_m[g],
