@@ -45,7 +45,7 @@ def test_osm_motorway_with_ramps(tmp_path):
     assert res.teleports == 0 and res.emergency == 0
     # the ramps' loops (26-37 m radius smoothed) are left to SUMO, reported once per place
     hb = handbacks(res)
-    assert set(hb) <= {"SHARP_SHAPE", "JUNCTION_TURN", "NO_ROOM", "STOPPED_OVER_LINE"}, hb
+    assert set(hb) <= {"SHARP_SHAPE", "JUNCTION_TURN", "LANE_JOG", "NO_ROOM", "STOPPED_OVER_LINE"}, hb
 
 
 @pytest.mark.skipif(not (game_dir() / "ramp.sumocfg").is_file(), reason="the SUMO wheel ships no game scenarios")
@@ -60,3 +60,31 @@ def test_osm_motorway_kinks_excite_nothing(tmp_path):
     assert len(rows) >= 2, rows
     for r in rows:
         assert r["ratio"] <= GENTLE_SDLP_RATIO, r
+
+
+@pytest.mark.skipif(not (game_dir() / "A10KW.sumocfg").is_file(), reason="the SUMO wheel ships no game scenarios")
+def test_junction_lanes_that_shift_a_lane_sideways_are_jogs_not_turns():
+    """On the Berlin ring, where a lane is added on the right (junction 27474176), the junction
+    lane from the old rightmost lane to the new one is a single 3.2 m segment at 53 degrees to
+    both lanes: SUMO moves the lane 3.3 m sideways, and the lane after heads on as the one
+    before (3 degrees apart). It is a jog, and its hand-back says so; the ramp network's 44
+    degree junction turn onto the on-ramp is a turn."""
+    import libsumo
+
+    from nlk.plugin.sumo.lanes import MIN_TURN_RADIUS_M, LaneNetwork
+
+    libsumo.start(["sumo", "-n", str(game_dir() / "A10KW" / "osm.net.xml"), "--no-step-log"])
+    try:
+        net = LaneNetwork(libsumo)
+        assert net.connection_radius_m("290296351_0", ":27474176_0_0") < MIN_TURN_RADIUS_M
+        assert 3.1 < net.connection_jog_m("290296351_0", ":27474176_0_0") < 3.5   # a lane width
+        assert net.connection_jog_m("290296351_1", ":27474176_0_2") == 0.0      # straight on: no turn
+    finally:
+        libsumo.close()
+    libsumo.start(["sumo", "-n", str(game_dir() / "ramp" / "ramp.net.xml"), "--no-step-log"])
+    try:
+        net = LaneNetwork(libsumo)
+        assert net.connection_radius_m("gneE18_0", ":gneJ6_1_0") < MIN_TURN_RADIUS_M
+        assert net.connection_jog_m("gneE18_0", ":gneJ6_1_0") == 0.0
+    finally:
+        libsumo.close()

@@ -249,7 +249,8 @@ def _urban_run(tmp, duration_s, share=0.5, seed=1):
 def _allowed():
     """The hand-backs designed for urban driving (tight turns, ...)."""
     from nlk.plugin.sumo import HandbackReason as R
-    return {R.JUNCTION_TURN, R.STOPPED_OVER_LINE, R.NO_ROOM, R.LEFT_LANE, R.TELEPORTED, R.LANE_NOT_IN_SEQUENCE}
+    return {R.JUNCTION_TURN, R.LANE_JOG, R.STOPPED_OVER_LINE, R.NO_ROOM, R.LEFT_LANE, R.TELEPORTED,
+            R.LANE_NOT_IN_SEQUENCE}
 
 
 def _check_urban(tmp, duration_s, seeds=(1,)):

@@ -109,8 +109,13 @@ class Anchoring:
                     # on the turn its lane sequence stops before, or already past it (a short
                     # turn can be crossed within one SUMO step)
                     lost.append(i)
-                    why = HandbackReason.SHARP_SHAPE if sch.tight_shape else HandbackReason.JUNCTION_TURN
-                    lost_why.append(why.handback(turn=turn, radius_m=sch.tight_turn_radius_m))
+                    if sch.tight_shape:
+                        why = HandbackReason.SHARP_SHAPE.handback(turn=turn, radius_m=sch.tight_turn_radius_m)
+                    elif sch.tight_jog_m > 0.0:
+                        why = HandbackReason.LANE_JOG.handback(turn=turn, shift_m=sch.tight_jog_m)
+                    else:
+                        why = HandbackReason.JUNCTION_TURN.handback(turn=turn, radius_m=sch.tight_turn_radius_m)
+                    lost_why.append(why)
                     continue
                 # SUMO moved it to another lane: its own lane change, a TraCI request, moveTo
                 if not self.sumo_lane_change(fleet, i, ln, t):

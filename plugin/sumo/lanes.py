@@ -87,6 +87,7 @@ class Chain:
     tight_turn: str = ""  # the junction turn the chain stops before (left to SUMO), or ""
     tight_turn_radius_m: float = np.inf   # its mean radius
     tight_shape: bool = False   # that lane is not a junction turn but lane shapes too sharp to drive
+    tight_jog_m: float = 0.0    # > 0: that junction lane is no turn but shifts the lane sideways (m)
 
     def index_of(self, lane_id: str, hint: int = 0) -> int:
         j = self.pos.get(lane_id, -1)
@@ -121,6 +122,7 @@ class LaneNetwork:
         self._warned_corners: set = set()
         self.sharp_corners = 0          # places reported by _warn_sharp
         self._turn_radius: dict = {}
+        self._jog: dict = {}
         self.faults: dict = {}          # lane id -> LaneShapeFault: shapes too sharp to drive there
         self._centre = np.zeros(0)      # SUMO's centre from each line's grid points (m; RoadLines' rows)
 
@@ -272,7 +274,27 @@ class LaneNetwork:
                 hops += 1
             r = total / abs(turn) if abs(turn) > np.radians(30.0) else np.inf
             self._turn_radius[key] = r
+            # a jog: the lane after the junction heads on as the lane before it did, so the
+            # junction lanes turn out and back, shifting the lane sideways (lanes added or
+            # dropped beside it renumber the lanes), not a turn
+            jog = 0.0
+            if np.isfinite(r) and not cur.internal and len(cur.shape) > 1 and len(a) > 1:
+                d_out = cur.shape[1] - cur.shape[0]
+                net = np.angle(np.exp(1j * (np.arctan2(d_out[1], d_out[0]) - h0)))
+                if abs(net) < np.radians(30.0):
+                    u = np.array([np.cos(h0), np.sin(h0)])
+                    w = cur.shape[0] - a[-1]
+                    jog = float(abs(u[0] * w[1] - u[1] * w[0]))
+            self._jog[key] = jog
         return r
+
+    def connection_jog_m(self, from_lane: str, via_lane: str) -> float:
+        """Sideways shift (m) of the lane through the junction connection from ``from_lane``
+        through ``via_lane`` when its junction lanes turn by more than 30 degrees and the lane
+        after them heads on within 30 degrees of the lane before (a jog, not a turn); 0 for a
+        turn or a connection that does not turn."""
+        self.connection_radius_m(from_lane, via_lane)
+        return self._jog[(from_lane, via_lane)]
 
     def next_lane(self, ln: Lane) -> Lane:
         """The lane an internal lane continues into (its first link)."""
@@ -347,7 +369,7 @@ class LaneNetwork:
         out = []
         got = 0.0
         cur = self.lane(start)
-        end, tight = False, ("", np.inf, False)
+        end, tight = False, ("", np.inf, False, 0.0)
         while got < need_m:
             if cur.internal:
                 if not cur.links:
@@ -373,11 +395,12 @@ class LaneNetwork:
             if nxt.internal and not cur.internal:
                 r = self.connection_radius_m(cur.id, nxt.id)
                 if r < MIN_TURN_RADIUS_M:
-                    tight = (nxt.id, r, False)     # a turn the driver model cannot preview: SUMO takes it
+                    # a turn the driver model cannot preview, or a sideways jog: SUMO takes it
+                    tight = (nxt.id, r, False, self.connection_jog_m(cur.id, nxt.id))
                     break
             f = self.faults.get(nxt.id)
             if f is not None:
-                tight = (nxt.id, f.radius_m, True)  # shapes too sharp to drive: SUMO takes them
+                tight = (nxt.id, f.radius_m, True, 0.0)  # shapes too sharp to drive: SUMO takes them
                 break
             if not nxt.internal:
                 ri = ri + 1
@@ -439,7 +462,7 @@ class LaneNetwork:
                 return self._build(ids[k + 1:], n_history - k - 1, end, tight)
             if k == n_history:
                 raise fault
-            return self._build(ids[:k], n_history, False, (ids[k], fault.radius_m, True))
+            return self._build(ids[:k], n_history, False, (ids[k], fault.radius_m, True, 0.0))
         self._warn_sharp(sm.sharp, raw, u_raw, owner, lanes)
         pts = sm.points
         widths = raw_w[sm.segment]

@@ -43,6 +43,8 @@ class HandbackReason(enum.Enum):
     JUMPED = "SUMO position {shift_m:+.1f} m from the model's"
     LEFT_LANE = "left its lane ({offset_m:+.1f} m from the centre of a {width_m:.1f} m lane)"
     JUNCTION_TURN = "junction turn {turn!r} of {radius_m:.0f} m radius (tighter than the driver model previews)"
+    LANE_JOG = ("junction lane {turn!r} shifts the lane {shift_m:.1f} m sideways and heads on (a jog in SUMO's "
+                "lane shapes, as where lanes are added or dropped; no turn a driver follows)")
     #: Reported once per place by the lane network, not per vehicle (see :data:`QUIET`).
     SHARP_SHAPE = ("lane shapes at {turn!r} too sharp to drive ({radius_m:.0f} m radius smoothed, tighter than "
                    "the driver model previews)")
