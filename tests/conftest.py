@@ -9,8 +9,10 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -63,3 +65,24 @@ def make_two_lane_road():
 def two_lane_road():
     """A fresh :func:`make_two_lane_road` (its lines are not shared between tests)."""
     return make_two_lane_road()
+
+
+# ------------------------------------------------------------------ the wheel's game scenarios
+GAME = None
+try:
+    import sumo
+
+    GAME = Path(sumo.SUMO_HOME) / "tools" / "game"
+except ImportError:
+    pass
+needs_game = pytest.mark.skipif(GAME is None or not (GAME / "ramp.sumocfg").is_file(),
+                                reason="the eclipse-sumo wheel's tools/game/ramp.sumocfg is not installed")
+
+
+@pytest.fixture
+def ramp(tmp_path) -> Path:
+    """The game's ramp scenario, copied (with its network, routes and additionals) into tmp_path."""
+    shutil.copytree(GAME / "ramp", tmp_path / "ramp")
+    for name in ("ramp.sumocfg", "input_additional.add.xml"):
+        shutil.copy(GAME / name, tmp_path / name)
+    return tmp_path / "ramp.sumocfg"

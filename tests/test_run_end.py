@@ -12,7 +12,6 @@ SUMO writes into that output's header.
 
 from __future__ import annotations
 
-import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -20,27 +19,7 @@ import pytest
 
 pytest.importorskip("libsumo")
 
-from conftest import check_one_line_error, run_nlk  # noqa: E402
-
-GAME = None
-try:
-    import sumo
-
-    GAME = Path(sumo.SUMO_HOME) / "tools" / "game"
-except ImportError:
-    pass
-needs_game = pytest.mark.skipif(GAME is None or not (GAME / "ramp.sumocfg").is_file(),
-                                reason="the eclipse-sumo wheel's tools/game/ramp.sumocfg is not installed")
-
-
-@pytest.fixture
-def ramp(tmp_path) -> Path:
-    """The game's ramp scenario, copied (with its network, routes and additionals) into tmp_path."""
-    shutil.copytree(GAME / "ramp", tmp_path / "ramp")
-    for name in ("ramp.sumocfg", "input_additional.add.xml"):
-        shutil.copy(GAME / name, tmp_path / name)
-    return tmp_path / "ramp.sumocfg"
-
+from conftest import check_one_line_error, needs_game, run_nlk  # noqa: E402
 
 def _summary(path: Path):
     """(last time step, SUMO's options as written in the file's header) of a summary output."""

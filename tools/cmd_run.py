@@ -72,4 +72,5 @@ def run(args) -> int:
     print(f"nlk run: wrote {n_logs} log(s) of {len(res['logs'])} ego(s), summary.csv and {len(res['figures'])} "
           f"figure(s){shots} to "
           f"{res['out']} (SUMO's warnings: {res['sumo_warnings'].name}; collisions: {res['collisions']})")
+    print(f"nlk run: {scenario.handback_line(res['events'], len(res['logs']))}")
     return 0

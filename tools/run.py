@@ -47,7 +47,7 @@ from .progress import Progress
 from .sumo_install import sumo_binary
 from .sumo_launch import Launch
 
-__all__ = ["run", "print_summary", "sumo_binary"]
+__all__ = ["run", "print_summary", "handback_line", "sumo_binary"]
 
 
 def _routes_xml(profiles, speed_mps, traffic_per_hour, route="highway") -> str:
@@ -269,7 +269,7 @@ def _run(out, config, profiles, speed_mph, seed, duration_s, step_length_s, trac
         curves, ref = None, None
     prof_of = {key: profile_of.get(owner[key], "") for key in frames}
     room = _highway_room if default else None
-    rows = summ.summarize(frames, prof_of, curves, ref, room)
+    rows = summ.summarize(frames, prof_of, curves, ref, room, ended_by=summ.stretch_ends(ctrl.events))
     table = out / "summary.csv"
     buf = io.StringIO(newline="")
     w = csv.DictWriter(buf, fieldnames=summ.SUMMARY_COLUMNS)
@@ -305,6 +305,18 @@ def log_frames(files: dict) -> tuple[dict, dict]:
             key = vid if k == 1 else f"{vid}.{k}"
             frames[key], owner[key] = df, vid
     return frames, owner
+
+
+def handback_line(events, n_egos: int) -> str:
+    """One line of the run's hand-backs: how many of the ``n_egos`` egos were handed back to
+    SUMO at least once, and each reason's count (each vehicle once per reason)."""
+    seen: dict = {}
+    for e in events:
+        if e.kind == "handback":
+            seen.setdefault(getattr(e.cause, "name", str(e.cause)), set()).add(e.vehicle)
+    egos = set().union(*seen.values()) if seen else set()
+    why = ", ".join(f"{name} {len(v)}" for name, v in sorted(seen.items(), key=lambda kv: -len(kv[1])))
+    return f"{len(egos)} of {n_egos} ego(s) handed back to SUMO" + (f" ({why})" if why else "")
 
 
 def print_summary(rows, stream=None) -> None:

@@ -19,7 +19,7 @@ from ..metrics.reversals import LARGE, SMALL, reversal_rate
 SUMMARY_COLUMNS = ("ego", "profile", "curve", "direction", "radius_m", "mean_inside_offset_m", "apex_approach_m",
                    "sdlp_m", "steering_mean_deg", "steering_std_deg", "reversals_3deg_per_min",
                    "reversals_0p1deg_per_min", "peak_lateral_accel_mps2", "min_tlc_s", "lane_departures",
-                   "lane_line_crossings", "lane_changes")
+                   "lane_line_crossings", "lane_changes", "ended_by")
 
 #: Fewest samples of a curve for a row of its own.
 MIN_CURVE_SAMPLES = 100
@@ -75,7 +75,24 @@ def tlc_of(df, ev, veh_w=BODY_WIDTH_M) -> np.ndarray:
     return np.where(ev.changing, np.nan, tlc)
 
 
-def summarize(frames: dict, profiles: dict, curves=None, ref_line=None, room=None) -> list[dict]:
+def stretch_ends(events) -> dict:
+    """What ended each stretch NLK steered, by log key (an ego's k-th stretch, from its k-th
+    ``attach`` or ``retake`` event, is ``ID`` for k = 1 and ``ID.k`` after, as its log):
+    the hand-back reason's name (``HandbackReason``, e.g. ``LANE_JOG``), ``ARRIVED``, or
+    absent while it was still steered when the run ended. ``events``: the controller's
+    :class:`~nlk.plugin.sumo.membership.Event` list, in time order."""
+    count, ends = {}, {}
+    for e in events:
+        if e.kind in ("attach", "retake"):
+            count[e.vehicle] = count.get(e.vehicle, 0) + 1
+        elif e.kind in ("handback", "arrived") and e.vehicle in count:
+            k = count[e.vehicle]
+            key = e.vehicle if k == 1 else f"{e.vehicle}.{k}"
+            ends.setdefault(key, "ARRIVED" if e.kind == "arrived" else getattr(e.cause, "name", str(e.cause)))
+    return ends
+
+
+def summarize(frames: dict, profiles: dict, curves=None, ref_line=None, room=None, ended_by=None) -> list[dict]:
     """Rows per ego and curve (plus one ``all`` row per ego over the whole drive).
 
     Parameters
@@ -93,6 +110,9 @@ def summarize(frames: dict, profiles: dict, curves=None, ref_line=None, room=Non
         Function of the lane index array giving the drivable width beyond the left and
         right lane edge (same-direction lanes), m; default none (every lane-line crossing
         is a departure).
+    ended_by : dict of str to str, optional
+        What ended each ego's log (:func:`stretch_ends`), written on each of its rows
+        (``ended_by``; empty where not given: steered to the end of the run).
     """
     curves = [c if c.apex_xy is not None else c.with_apex(ref_line.lines, ref_line.id) for c in curves or ()]
     rows = []
@@ -101,7 +121,7 @@ def summarize(frames: dict, profiles: dict, curves=None, ref_line=None, room=Non
         sw = df["steering_wheel_deg"].values
         ev = lane_events_of(df, room)
         tlc = tlc_of(df, ev)
-        base = {"ego": vid, "profile": profiles.get(vid, "")}
+        base = {"ego": vid, "profile": profiles.get(vid, ""), "ended_by": (ended_by or {}).get(vid, "")}
         for c in curves:
             m = c.mask(s)
             if m.sum() < MIN_CURVE_SAMPLES:
