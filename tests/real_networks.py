@@ -14,6 +14,7 @@ import pandas as pd
 from nlk.plugin.logs.geometry import build_geometry
 from nlk.plugin.metrics import SDLP_WINDOW_S, sdlp_windows
 from nlk.plugin.metrics.departures import episodes, lane_events
+from nlk.plugin.sumo.summary import handed_back_by_reason
 
 #: Issue 16's "kinks excite nothing": SDLP on straights and curves of at least this radius (m)...
 GENTLE_RADIUS_M = 500.0
@@ -89,12 +90,7 @@ def drive(cfg: Path, out: Path, duration_s: float, profile: str | None = "balanc
 
 def handbacks(res: Drive) -> dict:
     """Hand-backs by reason name (each vehicle once per reason)."""
-    seen = {}
-    for e in res.events:
-        if e.kind == "handback":
-            name = getattr(e.cause, "name", str(e.cause))
-            seen.setdefault(name, set()).add(e.vehicle)
-    return {k: len(v) for k, v in seen.items()}
+    return {k: len(v) for k, v in handed_back_by_reason(res.events).items()}
 
 
 def lane_stats(df: pd.DataFrame) -> dict:

@@ -310,10 +310,7 @@ def log_frames(files: dict) -> tuple[dict, dict]:
 def handback_line(events, n_egos: int) -> str:
     """One line of the run's hand-backs: how many of the ``n_egos`` egos were handed back to
     SUMO at least once, and each reason's count (each vehicle once per reason)."""
-    seen: dict = {}
-    for e in events:
-        if e.kind == "handback":
-            seen.setdefault(getattr(e.cause, "name", str(e.cause)), set()).add(e.vehicle)
+    seen = summ.handed_back_by_reason(events)
     egos = set().union(*seen.values()) if seen else set()
     why = ", ".join(f"{name} {len(v)}" for name, v in sorted(seen.items(), key=lambda kv: -len(kv[1])))
     return f"{len(egos)} of {n_egos} ego(s) handed back to SUMO" + (f" ({why})" if why else "")

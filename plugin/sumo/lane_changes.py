@@ -114,30 +114,26 @@ class LaneChanges:
                 continue                # on a junction lane: judged after it
             length_e, _, _, width_e, clear = reads.vinfo(ids[i])
             p, v, w_lane = float(pos[i]), float(tab.speed_mps[i]), net.lane(lane).width
-            lo, hi = -inf, inf
+            bounds = []     # (side, bound) per body beside
             for side in (1, -1):
                 other = net.neighbour(lane, side)
                 if other is None:
                     continue
                 w_other = net.lane(other).width
                 for nid in alongside(reads.lane_vehicles(other), p, length_e, v, ids[i], length_of, reads.speed_of):
-                    b = beside_bound_m(side, w_lane, w_other, reads.lateral_of(nid), reads.vinfo(nid)[3], width_e,
-                                       clear)
-                    if side > 0:
-                        hi = min(hi, b)
-                    else:
-                        lo = max(lo, b)
+                    bounds.append((side, beside_bound_m(side, w_lane, w_other, reads.lateral_of(nid),
+                                                        reads.vinfo(nid)[3], width_e, clear)))
             own = alongside(reads.lane_vehicles(lane), p, length_e, v, ids[i], length_of, reads.speed_of)
             if own:
                 lat_e = reads.lateral_of(ids[i])
                 for nid in own:
                     lat, w = reads.lateral_of(nid), reads.vinfo(nid)[3]
                     side = side_in_lane(lat, w, lat_e, width_e)
-                    if side > 0:
-                        hi = min(hi, beside_bound_m(side, 0.0, 0.0, lat, w, width_e, clear))
-                    elif side < 0:
-                        lo = max(lo, beside_bound_m(side, 0.0, 0.0, lat, w, width_e, clear))
-            if lo > -inf or hi < inf:
+                    if side:
+                        bounds.append((side, beside_bound_m(side, 0.0, 0.0, lat, w, width_e, clear)))
+            lo = max((b for side, b in bounds if side < 0), default=-inf)
+            hi = min((b for side, b in bounds if side > 0), default=inf)
+            if bounds:
                 rows.append(i)
                 lows.append(lo)
                 highs.append(hi)

@@ -75,6 +75,16 @@ def tlc_of(df, ev, veh_w=BODY_WIDTH_M) -> np.ndarray:
     return np.where(ev.changing, np.nan, tlc)
 
 
+def handed_back_by_reason(events) -> dict:
+    """The vehicles handed back to SUMO, by the name of the reason (``HandbackReason``):
+    ``{name: set of ids}``, a vehicle under each reason it was handed back for."""
+    seen: dict = {}
+    for e in events:
+        if e.kind == "handback":
+            seen.setdefault(e.cause.name, set()).add(e.vehicle)
+    return seen
+
+
 def stretch_ends(events) -> dict:
     """What ended each stretch NLK steered, by log key (an ego's k-th stretch, from its k-th
     ``attach`` or ``retake`` event, is ``ID`` for k = 1 and ``ID.k`` after, as its log):
@@ -88,7 +98,7 @@ def stretch_ends(events) -> dict:
         elif e.kind in ("handback", "arrived") and e.vehicle in count:
             k = count[e.vehicle]
             key = e.vehicle if k == 1 else f"{e.vehicle}.{k}"
-            ends.setdefault(key, "ARRIVED" if e.kind == "arrived" else getattr(e.cause, "name", str(e.cause)))
+            ends.setdefault(key, "ARRIVED" if e.kind == "arrived" else e.cause.name)
     return ends
 
 
