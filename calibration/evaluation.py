@@ -54,6 +54,7 @@ PARAMS = (
     ("path", "cut_m", -1.0, 2.5, 0.05, 1.0),
     ("path", "swing_m", -0.5, 2.0, 0.05, 1.0),
     ("path", "exit_m", -1.5, 2.0, 0.05, 1.0),
+    ("path", "exit_swing_m", -0.5, 2.0, 0.05, 1.0),
     ("path", "lead_s", 0.0, 5.0, 0.1, 1.0),
     ("path", "edge_margin_m", -0.3, 1.2, 0.03, 0.3),
     ("path", "lane_line_crossing_m", 0.0, 2.0, 0.05, 0.5),

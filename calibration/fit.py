@@ -69,7 +69,7 @@ DRIVER_FIT = ("near_gain_p", "near_gain_i", "far_gain_p", "far_anticipation", "f
 #: (the edge margin, the lane-line crossing, where the path starts to move before a curve
 #: and how long it takes back after it, the radius below which curves are cut in full, the
 #: path preview).
-PATH_FIT = ("cut_m", "swing_m", "exit_m", "edge_margin_m", "lane_line_crossing_m", "approach_m",
+PATH_FIT = ("cut_m", "swing_m", "exit_m", "exit_swing_m", "edge_margin_m", "lane_line_crossing_m", "approach_m",
             "exit_length_m", "reference_radius_m", "lead_s")
 #: The candidates of a fit; each is fitted when the log determines it (:mod:`.uncertainty`),
 #: else held at the start profile's value.

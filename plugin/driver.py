@@ -154,6 +154,9 @@ class PathParams:
         Outward offset before the curve (m).
     exit_m : float
         Inside offset near the end of the curve (m); negative for a wide exit.
+    exit_swing_m : float
+        Outward offset after the curve (m), largest a quarter of ``exit_length_m`` after its
+        end: with ``swing_m`` an out-in-out line (Spacek's swinging track).
     approach_m : float
         Distance before a curve at which the path starts to change (m).
     exit_length_m : float
@@ -173,6 +176,7 @@ class PathParams:
     cut_m: float = param(0.8, "m", -2.0, 3.0)
     swing_m: float = param(0.0, "m", -2.0, 3.0)
     exit_m: float = param(0.4, "m", -3.0, 3.0)
+    exit_swing_m: float = param(0.0, "m", -2.0, 3.0)
     approach_m: float = param(100.0, "m", 10.0, 1000.0)
     exit_length_m: float = param(80.0, "m", 10.0, 1000.0)
     reference_radius_m: float = param(600.0, "m", 10.0, 1e5)
@@ -278,6 +282,9 @@ def preferred_offset(s: np.ndarray, kappa: np.ndarray, width_m: np.ndarray, path
             (b + path.exit_length_m, 0.0),
         ]
         d += sg * _keyframe_curve(s, keys)
+        if path.exit_swing_m:
+            d -= sg * path.exit_swing_m * scale * _keyframe_curve(
+                s, [(a + 0.90 * Lc, 0.0), (b + 0.25 * path.exit_length_m, 1.0), (b + path.exit_length_m, 0.0)])
     lower, upper = path_limits(width_m, path, body_width_m, left_clearance_m, right_clearance_m)
     d = np.minimum(np.maximum(d, lower), upper)
     if len(s) > 1:

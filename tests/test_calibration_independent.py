@@ -3,7 +3,7 @@
 The six logs of :func:`nlk.calibration.independent_driver.make_independent_logs` (MacAdam's
 preview driver on its own tyre vehicle, three styles x 65 and 75 mph, one clothoid road of
 3.25-3.75 m lanes) are calibrated as a user would (:func:`nlk.calibration.calibrate.calibrate`).
-They are a test of robustness to model mismatch: nothing of the fit was tuned on them.
+They are a test of robustness to model mismatch: none of the fit's defaults was tuned on them.
 The figures are printed (``-s``) for the report.
 """
 
@@ -82,12 +82,13 @@ def test_label_with_confidence(calibrated, key):
 
 
 @pytest.mark.parametrize("key", _cases({
-    ("aggressive", 65): "measured (issue 17): 2 of 9 classes off (left 1000-1200 m 0.26 m too little, left 400-600 m "
-                        "0.27 m too deep)",
-    ("aggressive", 75): "measured (issue 17): 4 of 9 classes 0.10-0.21 m off",
-    ("balanced", 65): "measured (issue 17): left 800-1000 m 0.16 m too deep",
-    ("balanced", 75): "measured (issue 17): 3 of 9 classes 0.12-0.25 m off",
-    ("cautious", 75): "measured (issue 17): left 400-600 m 0.103 m too little"}))
+    ("aggressive", 65): "measured (issue 17): 4 of 9 classes off (left 1000-1200 m 0.31 m too little, left 400-600 m "
+                        "0.20 m too deep, left 200-400 m and right 800-1000 m 0.11 m too little)",
+    ("aggressive", 75): "measured (issue 17): 2 of 9 classes 0.22 m too little (left 1000-1200 m, right 600-800 m)",
+    ("balanced", 65): "measured (issue 17): left 800-1000 m 0.17 m too deep",
+    ("balanced", 75): "measured (issue 17): 2 of 9 classes off (left 1000-1200 m 0.21 m too little, left 400-600 m "
+                      "0.11 m too deep)",
+    ("cautious", 75): "measured (issue 17): left 400-600 m 0.104 m too little"}))
 def test_inside_offset_per_curve_class(calibrated, key):
     cal = calibrated[key]["calibration"]
     (check,) = cal["behaviour_per_log"].values()
@@ -96,10 +97,9 @@ def test_inside_offset_per_curve_class(calibrated, key):
 
 
 @pytest.mark.parametrize("key", _cases({
-    ("aggressive", 65): "measured (issue 17): 44.8 / 88.0 / 46.5 against a ceiling of 77.2 / 93.0 / 78.1: the "
+    ("aggressive", 65): "measured (issue 17): 51.2 / 89.3 / 52.7 against a ceiling of 77.2 / 93.0 / 78.1: the "
                         "two-point model family does not follow MacAdam's aggressive preview driver",
-    ("aggressive", 75): "measured (issue 17): 45.3 / 88.5 / 46.7 against 73.5 / 92.6 / 74.2",
-    ("balanced", 75): "measured (issue 17): 39.8 / 90.1 / 43.9 against 49.1 / 91.1 / 52.6 (9.3 below on near angle)"}))
+    ("aggressive", 75): "measured (issue 17): 53.2 / 90.5 / 54.4 against 73.5 / 92.6 / 74.2"}))
 def test_noise_free_drive_reaches_the_ceiling(calibrated, key):
     fit, ceil = calibrated[key]["fit"], calibrated[key]["ceiling"]
     for ch in CHANNELS:

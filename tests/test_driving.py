@@ -126,3 +126,35 @@ def test_reverse_curves_need_no_steering_pulse():
         d = preferred_offset(g["s"], g["k"], g["w"], p.path)
         lateral_k = np.gradient(np.gradient(d, g["s"]), g["s"])
         assert np.abs(lateral_k).max() * speed_mps ** 2 < 1.5, (p.name, np.abs(lateral_k).max() * speed_mps ** 2)
+
+
+def test_exit_swing_takes_the_path_outside_after_the_curve():
+    """``exit_swing_m`` adds an out-in-out line: after the curve the path moves to the outside,
+    most a quarter of ``exit_length_m`` past the curve's end, and is back at the centre by
+    ``exit_length_m``. Without it the path never goes outside after a curve with an inside exit."""
+    from nlk.plugin.driver import PathParams, find_curves, preferred_offset
+    from nlk.plugin.road import ReferenceLine, sections_polyline
+
+    road = ReferenceLine(sections_polyline([("straight", 500, 0), ("curve", 400, 500.0), ("straight", 600, 0)]), 4.0)
+    g = road.grid
+    s, k, w = g["s"], g["k"], g["w"]
+    (curve,) = find_curves(s, k)
+    start_m, end_m = curve.start_m, curve.end_m
+    plain = PathParams(cut_m=0.5, swing_m=0.0, exit_m=0.4, exit_length_m=120.0, reference_radius_m=600.0)
+    swung = plain.replace(exit_swing_m=0.5)
+    sign = np.sign(k[np.argmax(np.abs(k))])
+    d0 = sign * preferred_offset(s, k, w, plain, body_width_m=1.8)
+    d1 = sign * preferred_offset(s, k, w, swung, body_width_m=1.8)
+    after = (s > end_m) & (s < end_m + 120.0)
+    assert d0[after].min() > -0.01
+    assert d1[after].min() < -0.2
+    added = d1 - d0
+    peak = np.argmin(added)
+    # scale = sqrt(600 / 500) capped at 1: the full swing, less the path's smoothing
+    np.testing.assert_allclose(-added[peak], 0.5, atol=0.03)
+    np.testing.assert_allclose(s[peak], end_m + 30.0, atol=5.0)
+    back = (s > end_m + 150.0) & (s < end_m + 400.0)
+    np.testing.assert_allclose(d1[back], 0.0, atol=0.01)
+    # inside the curve the two paths agree until the exit keyframe
+    inside = (s > start_m) & (s < start_m + 0.9 * (end_m - start_m) - 50.0)
+    np.testing.assert_allclose(d1[inside], d0[inside], atol=1e-9)
