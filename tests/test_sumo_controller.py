@@ -13,6 +13,7 @@ from nlk.networks import test_highway_files
 from nlk.networks import highway_road
 from nlk.plugin.simulate import simulate
 from nlk.plugin.sumo import LogRecorder, NLKController
+from nlk.plugin.sumo import lane_change_policy as P
 
 DATA = Path(__file__).parent / "data"
 V75 = 33.528
@@ -495,14 +496,18 @@ def test_an_ego_creeping_to_the_end_of_its_acceleration_lane_is_merged_by_sumo(t
     assert "main3" in edges and collisions == 0
 
 
-def _beside_a_car_moving_over(clear: bool, seed: int = 6):
+def _beside_a_car_moving_over(clear: bool, seed: int = 6, over_s: float = 10.0, hold: bool = True):
     """An ego (lane 0 of the test highway) and a SUMO car on lane 1 drive abreast at 25 m/s;
-    from 5 s on the car moves over, 10 s later its right side is 1.1 m over the line. Returns
-    the smallest lateral gap between their bodies while abreast (m), the collisions and the
-    controller."""
+    from 5 s on the car moves over, ``over_s`` later its right side is 1.1 m over the line.
+    ``hold``: the placement holds the body at the bounds beside. Returns the smallest lateral
+    gap between their bodies while abreast (m), the collisions and the controller."""
+    from nlk.plugin.sumo import controller as ctl
+
     cfg = test_highway_files()["config"]
     libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn"])
     lid = None
+    if not hold:
+        ctl.hold_beside = lambda offset_m, low_m, high_m: np.asarray(offset_m, float)
     try:
         libsumo.vehicle.add("car", "highway", typeID="ego75", depart="0", departLane="1", departPos="102",
                             departSpeed="25")
@@ -519,17 +524,30 @@ def _beside_a_car_moving_over(clear: bool, seed: int = 6):
         gap, collisions = np.inf, 0
         for k in range(400):
             t = 0.1 * k
-            libsumo.vehicle.setLateralLanePosition("car", -2.2 * min(max((t - 5.0) / 10.0, 0.0), 1.0))
+            libsumo.vehicle.setLateralLanePosition("car", -2.2 * min(max((t - 5.0) / over_s, 0.0), 1.0))
             libsumo.simulationStep()
             collisions += libsumo.simulation.getCollidingVehiclesNumber()
             V = libsumo.vehicle
             if V.getRoadID("ego") == V.getRoadID("car") and abs(V.getLanePosition("car") - V.getLanePosition("ego")) < 5.0:
                 gap = min(gap, (2 * half + V.getLateralLanePosition("car") - 0.9) - (V.getLateralLanePosition("ego") + 0.9))
     finally:
+        ctl.hold_beside = P.hold_beside
         if lid is not None:
             libsumo.removeStepListener(lid)
         libsumo.close()
     return gap, collisions, c
+
+
+def test_the_placement_holds_the_gap_where_the_driver_lags():
+    """The same car moves over in 2 s (1.1 m/s): the driver's aim keeps the gap, but its
+    steering lags behind. The placement holds the body SUMO has within 0.25 m of the gap's
+    bound at the last glance (the car moves 0.28 m between glances): here 0.24 m kept; without
+    the hold the bodies overlap (-0.04 m)."""
+    gap, collisions, c = _beside_a_car_moving_over(True, over_s=2.0)
+    assert gap > 0.2 and collisions == 0, gap
+    assert c.counters["beside_holds"] > 0
+    gap_without, _, _ = _beside_a_car_moving_over(True, over_s=2.0, hold=False)
+    assert gap_without < 0.0, (gap_without, gap)
 
 
 def test_an_ego_shies_away_from_a_car_moving_over_beside_it():

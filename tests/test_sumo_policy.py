@@ -260,6 +260,20 @@ def test_a_body_beside_outranks_the_cap_at_a_lane_line():
     lo, hi = P.body_caps(np.array([-0.2]), np.array([inf]), np.array([-inf]), np.array([inf]))
     assert_allclose(np.r_[lo, hi], [-0.2, inf], atol=1e-12)
 
+
+def test_the_placement_holds_the_body_within_the_slack_of_the_bounds_beside():
+    inf = np.inf
+    d = np.array([-0.40, 0.00, 0.30, 0.25, 0.9])
+    lo = np.array([0.16, -inf, -inf, 0.40, -inf])
+    hi = np.array([inf, inf, 0.10, -0.20, inf])
+    held = P.hold_beside(d, lo, hi, slack_m=0.1)
+    # a body beside on the right asks >= 0.16 m: the lagging body is held at 0.06 m;
+    # nothing beside: unchanged; a body on the left: held at 0.2 m; squeezed from both
+    # sides: within the slack of the middle (0.1 m); nothing beside: unchanged
+    assert_allclose(held, [0.06, 0.0, 0.2, 0.2, 0.9], atol=1e-12)
+    assert_allclose(P.hold_beside(d, lo, hi, slack_m=0.0), [0.16, 0.0, 0.1, 0.1, 0.9], atol=1e-12)
+
+
 def test_continuation_is_the_best_lanes_of_the_vehicle_s_lane():
     best = (("e_0", 500.0, 0.0, 0, True, ("e_0", "f_0", "g_1")), ("e_1", 300.0, 0.0, -1, True, ("e_1", "f_2")))
     assert P.continuation(best, "e_0") == {"e_0", "f_0", "g_1"}

@@ -96,6 +96,7 @@ class Anchoring:
         for i in compress(range(len(lanes)), map(ne, lanes, before)):     # (the few changed)
             ln, old = lanes[i], before[i]
             tab.written_offset_m[i] = np.nan       # on a new lane: write the offset again
+            tab.beside_low_m[i], tab.beside_high_m[i] = -np.inf, np.inf     # (judged on the old one)
             if not ln:                             # SUMO has it on no lane (parking, teleporting)
                 lost.append(i)
                 lost_why.append(HandbackReason.NO_LANE.handback())

@@ -49,6 +49,7 @@ from .anchoring import Anchoring
 from .ego_table import EgoTable
 from .frames import model_to_sumo, sumo_to_model
 from .gaps import GapJudge
+from .lane_change_policy import hold_beside
 from .lane_changes import LaneChanges
 from .lanes import LaneNetwork
 from .membership import PARAM_KEY, Event, HandbackReason, Membership, body_over_line
@@ -175,7 +176,7 @@ class NLKController(StepListener):
             lateral_tolerance_m=float(lateral_tolerance_m), stop_speed_mps=float(stop_speed_mps),
             resume_speed_mps=float(resume_speed_mps), curve_accel_mps2=float(curve_accel_mps2))
         self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "lane_changes_aborted": 0,
-                         "neighbour_caps": 0, "curve_slowdowns": 0, "deferred_over_line": 0,
+                         "neighbour_caps": 0, "beside_holds": 0, "curve_slowdowns": 0, "deferred_over_line": 0,
                          "wall_update_s": 0.0, "wall_core_s": 0.0}
         self.membership = Membership(self.api, self.reads, s, profiles, egos, self.counters)
         self.profiles, self.wanted = self.membership.profiles, self.membership.wanted
@@ -450,6 +451,12 @@ class NLKController(StepListener):
         lim = inside + np.maximum(np.abs(d_f) - inside, 0.0)
         lim[chg] = np.inf
         d_w = np.minimum(np.maximum(d_w, -lim), lim)
+        # ... and keeps its lateral gap to the bodies beside (the model aims so; where its lag or
+        # SUMO's kinked lane centre takes the body closer, SUMO has it at the bound)
+        held = hold_beside(d_w, tab.beside_low_m[idx], tab.beside_high_m[idx])
+        held[chg] = d_w[chg]
+        self.counters["beside_holds"] += int(np.count_nonzero(held != d_w))
+        d_w = held
         bad = kernel.off_lane(lines, sl, s_f, d_f, LEFT_LANE_MIN_M, 10.0)
         bad_w = kernel.off_lane(lines, sl, s_f, d_w, LEFT_LANE_MIN_M, 10.0)
         if bad_w.size:

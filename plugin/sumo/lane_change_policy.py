@@ -284,6 +284,29 @@ def beside_bound_m(side: int, lane_width_m: float, other_width_m: float, lateral
     return edge - side * (clearance_m + 0.5 * ego_width_m)
 
 
+#: How far (m) SUMO may have an ego's body beyond the bounds that keep its lateral gap to the
+#: bodies beside (:func:`hold_beside`): the model aims within them, and its steering's lag, or
+#: SUMO's kinked lane centre beside the smoothed line, may take the body up to this much
+#: closer before the placement holds it (at least 0.35 m of SUMO's default 0.6 m minGapLat
+#: remain). On the Berlin ring (three seeds, 600 s) 0.1, 0.25 and 0.4 m all halved the hard
+#: brakings; 0.25 m is the middle one.
+BESIDE_SLACK_M = 0.25
+
+
+def hold_beside(offset_m, low_m, high_m, slack_m: float = BESIDE_SLACK_M):
+    """The offsets from SUMO's lane centre (m, array) written to SUMO, held within ``slack_m``
+    of the bounds from the bodies beside (``low_m``, ``high_m``: :func:`beside_bound_m`, -inf /
+    inf where none); where they squeeze the body from both sides, within ``slack_m`` of their
+    middle."""
+    d = np.asarray(offset_m, float)
+    lo, hi = np.asarray(low_m, float), np.asarray(high_m, float)
+    squeezed = lo > hi
+    with np.errstate(invalid="ignore"):
+        mid = 0.5 * (lo + hi)
+    lo, hi = np.where(squeezed, mid, lo) - slack_m, np.where(squeezed, mid, hi) + slack_m
+    return np.minimum(np.maximum(d, lo), hi)
+
+
 def body_caps(cap_low_m, cap_high_m, body_low_m, body_high_m) -> tuple:
     """The offset caps (m, arrays) once the bounds from the bodies beside (``body_low_m``,
     ``body_high_m``: :func:`beside_bound_m`, -inf / inf where none) are added to the caps at

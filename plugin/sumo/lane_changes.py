@@ -102,9 +102,14 @@ class LaneChanges:
         tightened so that the aimed body keeps the gap (where both sides squeeze it, the
         middle). Judged at each ego's glance (``glance``, bool per ego), after that method."""
         tab = self.table
+        # the bounds kept for placement (:func:`hold_beside`): none while a lane change runs
+        tab.beside_low_m[tab.changing] = -math.inf
+        tab.beside_high_m[tab.changing] = math.inf
         idx = (glance & ~tab.changing).nonzero()[0]
         if not idx.size:
             return
+        tab.beside_low_m[idx] = -math.inf
+        tab.beside_high_m[idx] = math.inf
         net, reads, ids, inf = self.net, self.reads, tab.ids, math.inf
         length_of = self._length_of
         rows, lows, highs = [], [], []
@@ -140,6 +145,7 @@ class LaneChanges:
         if not rows:
             return
         r = np.array(rows)
+        tab.beside_low_m[r], tab.beside_high_m[r] = lows, highs
         # SUMO's offsets are from its lane centre, the model's from its line: d = d_sumo + offset
         co = self.net.centre_offset_m(fleet.line[r], fleet.s_m[r])
         lo, hi = np.array(lows) + co, np.array(highs) + co
