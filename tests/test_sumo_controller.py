@@ -507,7 +507,7 @@ def _beside_a_car_moving_over(clear: bool, seed: int = 6, over_s: float = 10.0, 
     libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn"])
     lid = None
     if not hold:
-        ctl.hold_beside = lambda offset_m, low_m, high_m: np.asarray(offset_m, float)
+        ctl.beside_hold_m = lambda offset_m, low_m, high_m, held_m, dt_s: np.zeros(np.shape(offset_m))
     try:
         libsumo.vehicle.add("car", "highway", typeID="ego75", depart="0", departLane="1", departPos="102",
                             departSpeed="25")
@@ -531,7 +531,7 @@ def _beside_a_car_moving_over(clear: bool, seed: int = 6, over_s: float = 10.0, 
             if V.getRoadID("ego") == V.getRoadID("car") and abs(V.getLanePosition("car") - V.getLanePosition("ego")) < 5.0:
                 gap = min(gap, (2 * half + V.getLateralLanePosition("car") - 0.9) - (V.getLateralLanePosition("ego") + 0.9))
     finally:
-        ctl.hold_beside = P.hold_beside
+        ctl.beside_hold_m = P.beside_hold_m
         if lid is not None:
             libsumo.removeStepListener(lid)
         libsumo.close()
@@ -718,3 +718,53 @@ def test_an_ego_is_taken_over_once_sumo_has_its_body_inside_its_lane(tmp_path):
     inside = 3.2 / 2 - 1.8 / 2
     assert abs(log.lateral_offset_m.iloc[0]) <= inside + 0.05, log.lateral_offset_m.iloc[:3]
     assert np.abs(log.lateral_offset_m).max() <= inside + 0.05
+
+
+def _past_a_queue_after_the_junction(ahead: bool, seed: int = 6):
+    """An ego on the left lane of the test highway's first edge (25 m/s) comes up to the next
+    edge, where a 2.5 m wide SUMO vehicle creeps (2 m/s) 12 m after the junction on the right
+    lane, 1.5 m left of its lane's centre (its body 0.25 m over the line). ``ahead``: the ego
+    judges the lane beside the one it is about to enter. Returns the smallest lateral gap
+    between their bodies while abreast (m), the collisions and the controller."""
+    cfg = test_highway_files()["config"]
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn"])
+    lid = None
+    try:
+        V = libsumo.vehicle
+        V.add("slow", "highway", typeID="ego75", depart="0", departLane="0", departPos="30", departSpeed="0")
+        V.add("ego", "highway", typeID="ego75", depart="0", departLane="1", departPos="250", departSpeed="25")
+        V.setLaneChangeMode("slow", 0)
+        V.setWidth("slow", 2.5)
+        V.setMaxSpeed("ego", 25.0)
+        V.setSpeed("ego", 25.0)
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=seed)
+        if not ahead:
+            c.lane_changes._judged_lanes = lambda i, lane, p, v: [] if lane[:1] == ":" else [(lane, 0.0)]
+        lid = libsumo.addStepListener(c)
+        half = 0.5 * libsumo.lane.getWidth("s01_0")
+        gap, collisions = np.inf, 0
+        for k in range(200):
+            libsumo.simulationStep()
+            if k == 0:
+                V.moveTo("slow", "s01_0", 12.0)
+                V.setSpeed("slow", 2.0)
+            V.setLateralLanePosition("slow", 1.5)
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            if V.getRoadID("ego") == V.getRoadID("slow") and abs(V.getLanePosition("slow") - V.getLanePosition("ego")) < 5.0:
+                gap = min(gap, (2 * half + V.getLateralLanePosition("ego") - 0.9) - (V.getLateralLanePosition("slow") + 1.25))
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return gap, collisions, c
+
+
+def test_an_ego_judges_the_lane_beside_the_one_it_enters():
+    """A queue on the lane beside the next edge's lane is beside the ego within a second of the
+    junction: the ego keeps SUMO's lateral gap to it from before the junction (here 0.64 m of
+    0.6 m), where judging only its own edge's lanes left it 0.45 m (on the Berlin ring, egos
+    braked at 9 m/s^2 for a queue leaning over just after junction 27474176)."""
+    gap, collisions, _ = _past_a_queue_after_the_junction(True)
+    assert gap > 0.55 and collisions == 0, gap
+    gap_without, _, _ = _past_a_queue_after_the_junction(False)
+    assert gap_without < gap - 0.1, (gap_without, gap)

@@ -266,12 +266,20 @@ def test_the_placement_holds_the_body_within_the_slack_of_the_bounds_beside():
     d = np.array([-0.40, 0.00, 0.30, 0.25, 0.9])
     lo = np.array([0.16, -inf, -inf, 0.40, -inf])
     hi = np.array([inf, inf, 0.10, -0.20, inf])
-    held = P.hold_beside(d, lo, hi, slack_m=0.1)
-    # a body beside on the right asks >= 0.16 m: the lagging body is held at 0.06 m;
-    # nothing beside: unchanged; a body on the left: held at 0.2 m; squeezed from both
-    # sides: within the slack of the middle (0.1 m); nothing beside: unchanged
-    assert_allclose(held, [0.06, 0.0, 0.2, 0.2, 0.9], atol=1e-12)
-    assert_allclose(P.hold_beside(d, lo, hi, slack_m=0.0), [0.16, 0.0, 0.1, 0.1, 0.9], atol=1e-12)
+    zero = np.zeros(5)
+    # a body beside on the right asks >= 0.16 m: the lagging body is moved to 0.06 m; nothing
+    # beside: not moved; a body on the left: to 0.2 m; squeezed from both sides: within the
+    # slack of the middle (0.1 m); nothing beside: not moved
+    held = P.beside_hold_m(d, lo, hi, zero, 1.0, slack_m=0.1, most_m=1.0, rate_mps=10.0)
+    assert_allclose(d + held, [0.06, 0.0, 0.2, 0.2, 0.9], atol=1e-12)
+    # never more than most_m from the model's offset
+    held = P.beside_hold_m(d, lo, hi, zero, 1.0, slack_m=0.0, most_m=0.3, rate_mps=10.0)
+    assert_allclose(held, [0.3, 0.0, -0.2, -0.15, 0.0], atol=1e-12)
+    # it sets in at rate_mps from the last hold, and lets go as gradually
+    held = P.beside_hold_m(d, lo, hi, zero, 0.1, slack_m=0.0, most_m=1.0, rate_mps=1.0)
+    assert_allclose(held, [0.1, 0.0, -0.1, -0.1, 0.0], atol=1e-12)
+    released = P.beside_hold_m(d, np.full(5, -inf), np.full(5, inf), np.full(5, 0.25), 0.1, rate_mps=1.0)
+    assert_allclose(released, np.full(5, 0.15), atol=1e-12)
 
 
 def test_continuation_is_the_best_lanes_of_the_vehicle_s_lane():

@@ -96,13 +96,14 @@ class Anchoring:
         for i in compress(range(len(lanes)), map(ne, lanes, before)):     # (the few changed)
             ln, old = lanes[i], before[i]
             tab.written_offset_m[i] = np.nan       # on a new lane: write the offset again
-            tab.beside_low_m[i], tab.beside_high_m[i] = -np.inf, np.inf     # (judged on the old one)
             if not ln:                             # SUMO has it on no lane (parking, teleporting)
                 lost.append(i)
                 lost_why.append(HandbackReason.NO_LANE.handback())
                 continue
             j = tab.sumo_chain[i].pos.get(ln, -1)
             if j < 0:
+                # off its lane sequence: the bounds from the bodies beside were judged on another lane
+                tab.beside_low_m[i], tab.beside_high_m[i] = -np.inf, np.inf
                 sch = tab.sumo_chain[i]
                 turn = sch.tight_turn
                 if turn and (ln == turn or (old == sch.lanes[-1] and

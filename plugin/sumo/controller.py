@@ -49,7 +49,7 @@ from .anchoring import Anchoring
 from .ego_table import EgoTable
 from .frames import model_to_sumo, sumo_to_model
 from .gaps import GapJudge
-from .lane_change_policy import hold_beside
+from .lane_change_policy import beside_hold_m
 from .lane_changes import LaneChanges
 from .lanes import LaneNetwork
 from .membership import PARAM_KEY, Event, HandbackReason, Membership, body_over_line
@@ -192,6 +192,7 @@ class NLKController(StepListener):
         self.lane_changes = LaneChanges(self.api, self.net, self.table, self.reads, self.wishes, self.gaps,
                                         self.anchoring, self.events, self.counters, self.membership.warn_once, s)
         self._t_model = None
+        self._t_placed = None          # SUMO time of the last placement of every ego
         self._subscribed = False
         #: whether SUMO runs its sub-lane model (read at the first step; None: cannot tell)
         self.sublane: bool | None = None
@@ -453,10 +454,14 @@ class NLKController(StepListener):
         d_w = np.minimum(np.maximum(d_w, -lim), lim)
         # ... and keeps its lateral gap to the bodies beside (the model aims so; where its lag or
         # SUMO's kinked lane centre takes the body closer, SUMO has it at the bound)
-        held = hold_beside(d_w, tab.beside_low_m[idx], tab.beside_high_m[idx])
-        held[chg] = d_w[chg]
-        self.counters["beside_holds"] += int(np.count_nonzero(held != d_w))
-        d_w = held
+        dt = t - self._t_placed if self._t_placed is not None else 0.0
+        if every:
+            self._t_placed = t
+        held = beside_hold_m(d_w, tab.beside_low_m[idx], tab.beside_high_m[idx], tab.beside_held_m[idx], dt)
+        held[chg] = 0.0
+        tab.beside_held_m[idx] = held
+        self.counters["beside_holds"] += int(np.count_nonzero(held))
+        d_w = d_w + held
         bad = kernel.off_lane(lines, sl, s_f, d_f, LEFT_LANE_MIN_M, 10.0)
         bad_w = kernel.off_lane(lines, sl, s_f, d_w, LEFT_LANE_MIN_M, 10.0)
         if bad_w.size:

@@ -61,6 +61,8 @@ COLUMNS = (
                                            "gap to the bodies beside, judged at the last glance on this SUMO "
                                            "lane (m; -inf: none)"),
     Column("beside_high_m", float, np.inf, "highest such offset (m; inf: none)"),
+    Column("beside_held_m", float, 0.0, "how far the placement moved the body SUMO has from the model's, to "
+                                        "keep that gap (m)"),
 )
 
 

@@ -293,18 +293,33 @@ def beside_bound_m(side: int, lane_width_m: float, other_width_m: float, lateral
 BESIDE_SLACK_M = 0.25
 
 
-def hold_beside(offset_m, low_m, high_m, slack_m: float = BESIDE_SLACK_M):
-    """The offsets from SUMO's lane centre (m, array) written to SUMO, held within ``slack_m``
-    of the bounds from the bodies beside (``low_m``, ``high_m``: :func:`beside_bound_m`, -inf /
-    inf where none); where they squeeze the body from both sides, within ``slack_m`` of their
-    middle."""
+#: Most (m) the placement moves the body SUMO has from where the model has it
+#: (:func:`beside_hold_m`): the logs keep the model's offset, and a larger hold would move the
+#: body across its lane where the bounds beside ask for that (two vehicles standing abreast in
+#: one lane, a jam).
+BESIDE_HOLD_MAX_M = 0.3
+#: Fastest change (m/s) of that hold: it sets in and lets go at a lateral speed a car has, not
+#: in a jump when the bounds beside change from one glance to the next.
+BESIDE_HOLD_RATE_MPS = 1.0
+
+
+def beside_hold_m(offset_m, low_m, high_m, held_m, dt_s: float, slack_m: float = BESIDE_SLACK_M,
+                  most_m: float = BESIDE_HOLD_MAX_M, rate_mps: float = BESIDE_HOLD_RATE_MPS):
+    """How far (m, arrays) the placement moves the offsets from SUMO's lane centre written to
+    SUMO (``offset_m``, the model's) so that the body is within ``slack_m`` of the bounds from
+    the bodies beside (``low_m``, ``high_m``: :func:`beside_bound_m`, -inf / inf where none;
+    where they squeeze the body from both sides, within ``slack_m`` of their middle): from the
+    last hold ``held_m`` by at most ``rate_mps`` over ``dt_s``, and never more than ``most_m``."""
     d = np.asarray(offset_m, float)
     lo, hi = np.asarray(low_m, float), np.asarray(high_m, float)
     squeezed = lo > hi
     with np.errstate(invalid="ignore"):
         mid = 0.5 * (lo + hi)
     lo, hi = np.where(squeezed, mid, lo) - slack_m, np.where(squeezed, mid, hi) + slack_m
-    return np.minimum(np.maximum(d, lo), hi)
+    want = np.minimum(np.maximum(d, lo), hi) - d
+    held = np.asarray(held_m, float)
+    step = rate_mps * max(float(dt_s), 0.0)
+    return np.clip(np.minimum(np.maximum(want, held - step), held + step), -most_m, most_m)
 
 
 def body_caps(cap_low_m, cap_high_m, body_low_m, body_high_m) -> tuple:

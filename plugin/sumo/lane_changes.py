@@ -17,7 +17,7 @@ import numpy as np
 from .. import kernel
 from ..fleet import MIN_RAMP_M
 from .frames import model_to_sumo
-from .lane_change_policy import (GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR, alongside, beside_bound_m, ease_off,
+from .lane_change_policy import (BESIDE_AHEAD_S, BESIDE_MARGIN_M, GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR, alongside, beside_bound_m, ease_off,
                                  continuation, held_want, lane_busy, side_in_lane, body_caps,
                                  room_for_changes, route_room, when_blocked)
 from .membership import Event, HandbackReason
@@ -115,20 +115,26 @@ class LaneChanges:
         rows, lows, highs = [], [], []
         for i in idx.tolist():
             lane = lanes[i]
-            if lane[:1] == ":":
-                continue                # on a junction lane: judged after it
             length_e, _, _, width_e, clear = reads.vinfo(ids[i])
-            p, v, w_lane = float(pos[i]), float(tab.speed_mps[i]), net.lane(lane).width
+            p, v = float(pos[i]), float(tab.speed_mps[i])
             bounds = []     # (side, bound) per body beside
-            for side in (1, -1):
-                other = net.neighbour(lane, side)
-                if other is None:
-                    continue
-                w_other = net.lane(other).width
-                for nid in alongside(reads.lane_vehicles(other), p, length_e, v, ids[i], length_of, reads.speed_of):
-                    bounds.append((side, beside_bound_m(side, w_lane, w_other, reads.lateral_of(nid),
-                                                        reads.vinfo(nid)[3], width_e, clear)))
-            own = alongside(reads.lane_vehicles(lane), p, length_e, v, ids[i], length_of, reads.speed_of)
+            for judged, off in self._judged_lanes(i, lane, p, v):
+                w_lane = net.lane(judged).width
+                for side in (1, -1):
+                    other = net.neighbour(judged, side)
+                    if other is None:
+                        continue
+                    w_other = net.lane(other).width
+                    there = reads.lane_vehicles(other)
+                    if off:
+                        there = [(nid, x + off) for nid, x in there]
+                    for nid in alongside(there, p, length_e, v, ids[i], length_of, reads.speed_of):
+                        bounds.append((side, beside_bound_m(side, w_lane, w_other, reads.lateral_of(nid),
+                                                            reads.vinfo(nid)[3], width_e, clear)))
+            if lane[:1] == ":":
+                own = []        # (on a junction lane, the vehicles on it are in line)
+            else:
+                own = alongside(reads.lane_vehicles(lane), p, length_e, v, ids[i], length_of, reads.speed_of)
             if own:
                 lat_e = reads.lateral_of(ids[i])
                 for nid in own:
@@ -152,6 +158,30 @@ class LaneChanges:
         cap = fleet.offset_cap_m
         cap[r, 0], cap[r, 1] = body_caps(cap[r, 0], cap[r, 1], lo, hi)
         self.counters["neighbour_caps"] += len(rows)
+
+    def _judged_lanes(self, i: int, lane: str, p_m: float, speed_mps: float) -> list:
+        """The lanes whose neighbours ego ``i`` (on ``lane`` at position ``p_m``) is judged
+        against: ``(lane, position of its start on the ego's lane)`` for its own lane (not a
+        junction lane) and the first normal lane after it along its lane sequence, when that
+        starts within reach (:data:`BESIDE_MARGIN_M` plus :data:`BESIDE_AHEAD_S` at its speed):
+        a queue on the lane beside the one it is about to enter is beside it within seconds,
+        and on a junction lane it has no lane beside of its own."""
+        out = [] if lane[:1] == ":" else [(lane, 0.0)]
+        ch = self.table.sumo_chain[i]
+        k = ch.pos.get(lane, -1)
+        if k < 0:
+            return out
+        net = self.net
+        reach = p_m + BESIDE_MARGIN_M + BESIDE_AHEAD_S * speed_mps
+        off = net.lane(lane).length
+        for nxt in ch.lanes[k + 1:]:
+            if off > reach:
+                break
+            if nxt[:1] != ":":
+                out.append((nxt, off))
+                break
+            off += net.lane(nxt).length
+        return out
 
     def _length_of(self, vid: str) -> float:
         return self.reads.vinfo(vid)[0]
