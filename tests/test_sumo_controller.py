@@ -1,6 +1,7 @@
 """NLKController with real libsumo (one simulation at a time, always closed)."""
 
 import logging
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -496,6 +497,20 @@ def test_an_ego_creeping_to_the_end_of_its_acceleration_lane_is_merged_by_sumo(t
     assert "main3" in edges and collisions == 0
 
 
+@contextmanager
+def _on_the_test_highway():
+    """libsumo running the test highway with collisions warned; yields ``listen(controller)``,
+    which adds a step listener. The listeners are removed and SUMO closed on the way out."""
+    libsumo.start(["sumo", "-c", str(test_highway_files()["config"]), "--no-step-log", "--collision.action", "warn"])
+    lids = []
+    try:
+        yield lambda listener: lids.append(libsumo.addStepListener(listener))
+    finally:
+        for lid in lids:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+
+
 def _beside_a_car_moving_over(clear: bool, seed: int = 6, over_s: float = 10.0, hold: bool = True):
     """An ego (lane 0 of the test highway) and a SUMO car on lane 1 drive abreast at 25 m/s;
     from 5 s on the car moves over, ``over_s`` later its right side is 1.1 m over the line.
@@ -503,38 +518,31 @@ def _beside_a_car_moving_over(clear: bool, seed: int = 6, over_s: float = 10.0, 
     gap between their bodies while abreast (m), the collisions and the controller."""
     from nlk.plugin.sumo import controller as ctl
 
-    cfg = test_highway_files()["config"]
-    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn"])
-    lid = None
     if not hold:
         ctl.beside_hold_m = lambda offset_m, low_m, high_m, held_m, dt_s: np.zeros(np.shape(offset_m))
     try:
-        libsumo.vehicle.add("car", "highway", typeID="ego75", depart="0", departLane="1", departPos="102",
-                            departSpeed="25")
-        libsumo.vehicle.add("ego", "highway", typeID="ego75", depart="0", departLane="0", departPos="100",
-                            departSpeed="25")
-        for v in ("car", "ego"):
-            libsumo.vehicle.setMaxSpeed(v, 25.0)
-        libsumo.vehicle.setLaneChangeMode("car", 0)
-        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=seed)
-        if not clear:
-            c.lane_changes.keep_clear_of_neighbours = lambda *a: None
-        lid = libsumo.addStepListener(c)
-        half = 0.5 * libsumo.lane.getWidth("s00_0")
-        gap, collisions = np.inf, 0
-        for k in range(400):
-            t = 0.1 * k
-            libsumo.vehicle.setLateralLanePosition("car", -2.2 * min(max((t - 5.0) / over_s, 0.0), 1.0))
-            libsumo.simulationStep()
-            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+        with _on_the_test_highway() as listen:
             V = libsumo.vehicle
-            if V.getRoadID("ego") == V.getRoadID("car") and abs(V.getLanePosition("car") - V.getLanePosition("ego")) < 5.0:
-                gap = min(gap, (2 * half + V.getLateralLanePosition("car") - 0.9) - (V.getLateralLanePosition("ego") + 0.9))
+            V.add("car", "highway", typeID="ego75", depart="0", departLane="1", departPos="102", departSpeed="25")
+            V.add("ego", "highway", typeID="ego75", depart="0", departLane="0", departPos="100", departSpeed="25")
+            for v in ("car", "ego"):
+                V.setMaxSpeed(v, 25.0)
+            V.setLaneChangeMode("car", 0)
+            c = NLKController(libsumo, egos={"ego": "balanced"}, seed=seed)
+            if not clear:
+                c.lane_changes.keep_clear_of_neighbours = lambda *a: None
+            listen(c)
+            half = 0.5 * libsumo.lane.getWidth("s00_0")
+            gap, collisions = np.inf, 0
+            for k in range(400):
+                t = 0.1 * k
+                V.setLateralLanePosition("car", -2.2 * min(max((t - 5.0) / over_s, 0.0), 1.0))
+                libsumo.simulationStep()
+                collisions += libsumo.simulation.getCollidingVehiclesNumber()
+                if V.getRoadID("ego") == V.getRoadID("car") and abs(V.getLanePosition("car") - V.getLanePosition("ego")) < 5.0:
+                    gap = min(gap, (2 * half + V.getLateralLanePosition("car") - 0.9) - (V.getLateralLanePosition("ego") + 0.9))
     finally:
         ctl.beside_hold_m = P.beside_hold_m
-        if lid is not None:
-            libsumo.removeStepListener(lid)
-        libsumo.close()
     return gap, collisions, c
 
 
@@ -568,10 +576,7 @@ def _passed_within_the_lane(clear: bool, seed: int = 6):
     1.1 m left of the centre of the same lane: SUMO's sub-lane model then passes it within the
     lane. Returns the smallest lateral gap between their bodies while abreast (m; inf if never
     abreast), the collisions, whether the ego got past the car, and the controller."""
-    cfg = test_highway_files()["config"]
-    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn"])
-    lid = None
-    try:
+    with _on_the_test_highway() as listen:
         V = libsumo.vehicle
         V.add("car", "highway", typeID="ego75", depart="0", departLane="0", departPos="160", departSpeed="20")
         V.add("ego", "highway", typeID="ego75", depart="0", departLane="0", departPos="100", departSpeed="25")
@@ -582,7 +587,7 @@ def _passed_within_the_lane(clear: bool, seed: int = 6):
         c = NLKController(libsumo, egos={"ego": "balanced"}, seed=seed)
         if not clear:
             c.lane_changes.keep_clear_of_neighbours = lambda *a: None
-        lid = libsumo.addStepListener(c)
+        listen(c)
         gap, collisions, passed = np.inf, 0, False
         for k in range(300):
             V.setLateralLanePosition("car", 1.1 * min(0.05 * k, 1.0))
@@ -593,10 +598,6 @@ def _passed_within_the_lane(clear: bool, seed: int = 6):
                 passed = passed or ahead < -5.0
                 if abs(ahead) < 5.0:
                     gap = min(gap, (V.getLateralLanePosition("car") - 0.5) - (V.getLateralLanePosition("ego") + 0.5))
-    finally:
-        if lid is not None:
-            libsumo.removeStepListener(lid)
-        libsumo.close()
     return gap, collisions, passed, c
 
 
@@ -726,10 +727,7 @@ def _past_a_queue_after_the_junction(ahead: bool, seed: int = 6):
     lane, 1.5 m left of its lane's centre (its body 0.25 m over the line). ``ahead``: the ego
     judges the lane beside the one it is about to enter. Returns the smallest lateral gap
     between their bodies while abreast (m), the collisions and the controller."""
-    cfg = test_highway_files()["config"]
-    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "--collision.action", "warn"])
-    lid = None
-    try:
+    with _on_the_test_highway() as listen:
         V = libsumo.vehicle
         V.add("slow", "highway", typeID="ego75", depart="0", departLane="0", departPos="30", departSpeed="0")
         V.add("ego", "highway", typeID="ego75", depart="0", departLane="1", departPos="250", departSpeed="25")
@@ -740,7 +738,7 @@ def _past_a_queue_after_the_junction(ahead: bool, seed: int = 6):
         c = NLKController(libsumo, egos={"ego": "balanced"}, seed=seed)
         if not ahead:
             c.lane_changes._judged_lanes = lambda i, lane, p, v: [] if lane[:1] == ":" else [(lane, 0.0)]
-        lid = libsumo.addStepListener(c)
+        listen(c)
         half = 0.5 * libsumo.lane.getWidth("s01_0")
         gap, collisions = np.inf, 0
         for k in range(200):
@@ -752,10 +750,6 @@ def _past_a_queue_after_the_junction(ahead: bool, seed: int = 6):
             collisions += libsumo.simulation.getCollidingVehiclesNumber()
             if V.getRoadID("ego") == V.getRoadID("slow") and abs(V.getLanePosition("slow") - V.getLanePosition("ego")) < 5.0:
                 gap = min(gap, (2 * half + V.getLateralLanePosition("ego") - 0.9) - (V.getLateralLanePosition("slow") + 1.25))
-    finally:
-        if lid is not None:
-            libsumo.removeStepListener(lid)
-        libsumo.close()
     return gap, collisions, c
 
 

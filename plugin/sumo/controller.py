@@ -453,7 +453,8 @@ class NLKController(StepListener):
         lim[chg] = np.inf
         d_w = np.minimum(np.maximum(d_w, -lim), lim)
         # ... and keeps its lateral gap to the bodies beside (the model aims so; where its lag or
-        # SUMO's kinked lane centre takes the body closer, SUMO has it at the bound)
+        # SUMO's kinked lane centre takes the body closer, SUMO's body is moved toward the bound,
+        # by at most 0.3 m at 1 m/s: lane_change_policy.beside_hold_m)
         dt = t - self._t_placed if self._t_placed is not None else 0.0
         if every:
             self._t_placed = t

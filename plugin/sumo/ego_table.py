@@ -58,8 +58,8 @@ COLUMNS = (
     Column("make_room_until_s", float, 0.0, "SUMO time until which a slow-down to make room runs (s)"),
     Column("written_offset_m", float, np.nan, "lateral offset last written to SUMO (m; NaN: write again)"),
     Column("beside_low_m", float, -np.inf, "lowest offset from SUMO's lane centre at which the body keeps its "
-                                           "gap to the bodies beside, judged at the last glance on this SUMO "
-                                           "lane (m; -inf: none)"),
+                                           "gap to the bodies beside, judged at the last glance and kept "
+                                           "along its lane sequence (m; -inf: none)"),
     Column("beside_high_m", float, np.inf, "highest such offset (m; inf: none)"),
     Column("beside_held_m", float, 0.0, "how far the placement moved the body SUMO has from the model's, to "
                                         "keep that gap (m)"),

@@ -285,9 +285,9 @@ def beside_bound_m(side: int, lane_width_m: float, other_width_m: float, lateral
 
 
 #: How far (m) SUMO may have an ego's body beyond the bounds that keep its lateral gap to the
-#: bodies beside (:func:`hold_beside`): the model aims within them, and its steering's lag, or
+#: bodies beside (:func:`beside_hold_m`): the model aims within them, and its steering's lag, or
 #: SUMO's kinked lane centre beside the smoothed line, may take the body up to this much
-#: closer before the placement holds it (at least 0.35 m of SUMO's default 0.6 m minGapLat
+#: closer before the placement moves it (at least 0.35 m of SUMO's default 0.6 m minGapLat
 #: remain). On the Berlin ring (three seeds, 600 s) 0.1, 0.25 and 0.4 m all halved the hard
 #: brakings; 0.25 m is the middle one.
 BESIDE_SLACK_M = 0.25

@@ -17,9 +17,9 @@ import numpy as np
 from .. import kernel
 from ..fleet import MIN_RAMP_M
 from .frames import model_to_sumo
-from .lane_change_policy import (BESIDE_AHEAD_S, BESIDE_MARGIN_M, GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR, alongside, beside_bound_m, ease_off,
-                                 continuation, held_want, lane_busy, side_in_lane, body_caps,
-                                 room_for_changes, route_room, when_blocked)
+from .lane_change_policy import (BESIDE_AHEAD_S, BESIDE_MARGIN_M, GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR,
+                                 alongside, beside_bound_m, body_caps, continuation, ease_off, held_want,
+                                 lane_busy, room_for_changes, route_room, side_in_lane, when_blocked)
 from .membership import Event, HandbackReason
 
 
@@ -102,7 +102,7 @@ class LaneChanges:
         tightened so that the aimed body keeps the gap (where both sides squeeze it, the
         middle). Judged at each ego's glance (``glance``, bool per ego), after that method."""
         tab = self.table
-        # the bounds kept for placement (:func:`hold_beside`): none while a lane change runs
+        # the bounds kept for the placement's hold (beside_hold_m): none while a lane change runs
         tab.beside_low_m[tab.changing] = -math.inf
         tab.beside_high_m[tab.changing] = math.inf
         idx = (glance & ~tab.changing).nonzero()[0]
