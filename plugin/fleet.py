@@ -344,12 +344,15 @@ class Fleet:
         self._extra_s0[idx] += s - s_old
         self._assign_paths(idx)
 
+    def _preview_s(self, idx) -> np.ndarray:
+        """Arc length (m) where the path preview of vehicles ``idx`` looks now."""
+        return self.s_m[idx] + self._path_lead[idx] * self._speed[idx]
+
     def aim_now_m(self, idx) -> np.ndarray:
         """The aim (m) of vehicles ``idx`` where their path preview looks now: preferred offset
         plus wander, within the path's limits and the offset caps, plus any remaining ramp."""
         idx = np.asarray(idx, int)
-        s = self.s_m[idx] + self._path_lead[idx] * self._speed[idx]
-        return self._aim_offset(s, idx, self.driver.wander_m[idx])
+        return self._aim_offset(self._preview_s(idx), idx, self.driver.wander_m[idx])
 
     def keep_aim_through_caps(self, idx, before_m) -> None:
         """Vehicles ``idx`` easing to their path (a ramp left from a take-over, :meth:`place`
@@ -361,8 +364,7 @@ class Fleet:
         idx = np.asarray(idx, int)
         if not idx.size or not self._extra_from[idx].any():
             return
-        s = self.s_m[idx] + self._path_lead[idx] * self._speed[idx]
-        left = 1.0 - smootherstep((s - self._extra_s0[idx]) / self._extra_len[idx])
+        left = 1.0 - smootherstep((self._preview_s(idx) - self._extra_s0[idx]) / self._extra_len[idx])
         jump = self.aim_now_m(idx) - np.asarray(before_m, float)
         easing = (self._extra_from[idx] != 0.0) & (np.abs(jump) > 1e-9)
         fold = easing & (left > RAMP_LEFT_MIN)

@@ -38,7 +38,7 @@ from nlk.plugin.profiles import BUILTIN
 from nlk.plugin.road import ReferenceLine
 from nlk.plugin.sumo import summary as summ
 from nlk.plugin.sumo.controller import NLKController
-from nlk.plugin.sumo.recorder import LogRecorder
+from nlk.plugin.sumo.recorder import LogRecorder, log_key
 
 from .colors import ProfileColors
 from .figures import run_figures
@@ -302,7 +302,7 @@ def log_frames(files: dict) -> tuple[dict, dict]:
             df = pd.read_csv(path)
             if k > 1 and df.empty:
                 continue
-            key = vid if k == 1 else f"{vid}.{k}"
+            key = log_key(vid, k)
             frames[key], owner[key] = df, vid
     return frames, owner
 

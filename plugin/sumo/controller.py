@@ -192,7 +192,7 @@ class NLKController(StepListener):
         self.lane_changes = LaneChanges(self.api, self.net, self.table, self.reads, self.wishes, self.gaps,
                                         self.anchoring, self.events, self.counters, self.membership.warn_once, s)
         self._t_model = None
-        self._t_placed = None          # SUMO time of the last placement of every ego
+        self._step_s = 0.0             # SUMO's step length (s; read at the first step)
         self._subscribed = False
         #: whether SUMO runs its sub-lane model (read at the first step; None: cannot tell)
         self.sublane: bool | None = None
@@ -262,7 +262,7 @@ class NLKController(StepListener):
         self.sublane = sublane_model_on(self.api, self.reads.refused)
         self.api.simulation.subscribe(list(SIM_VARS))
         self._subscribed = True
-        dt = float(self.api.simulation.getDeltaT())
+        dt = self._step_s = float(self.api.simulation.getDeltaT())
         self.wishes.schedule(self.settings.intent_hz, dt)
         # gaps of running lane changes are watched at about 10 Hz
         self._watch_every = max(1, int(round(0.1 / dt)))
@@ -455,10 +455,8 @@ class NLKController(StepListener):
         # ... and keeps its lateral gap to the bodies beside (the model aims so; where its lag or
         # SUMO's kinked lane centre takes the body closer, SUMO's body is moved toward the bound,
         # by at most 0.3 m at 1 m/s: lane_change_policy.beside_hold_m)
-        dt = t - self._t_placed if self._t_placed is not None else 0.0
-        if every:
-            self._t_placed = t
-        held = beside_hold_m(d_w, tab.beside_low_m[idx], tab.beside_high_m[idx], tab.beside_held_m[idx], dt)
+        held = beside_hold_m(d_w, tab.beside_low_m[idx], tab.beside_high_m[idx], tab.beside_held_m[idx],
+                             self._step_s)
         held[chg] = 0.0
         tab.beside_held_m[idx] = held
         self.counters["beside_holds"] += int(np.count_nonzero(held))

@@ -293,6 +293,16 @@ def beside_bound_m(side: int, lane_width_m: float, other_width_m: float, lateral
 BESIDE_SLACK_M = 0.25
 
 
+def _middle_where_squeezed(low_m, high_m) -> tuple:
+    """Bounds from the bodies beside (m, arrays; -inf / inf where none), both at their middle
+    where they cross (the bodies squeeze the ego from both sides; only where both are finite)."""
+    lo, hi = np.asarray(low_m, float), np.asarray(high_m, float)
+    squeezed = lo > hi
+    with np.errstate(invalid="ignore"):
+        mid = 0.5 * (lo + hi)
+    return np.where(squeezed, mid, lo), np.where(squeezed, mid, hi)
+
+
 #: Most (m) the placement moves the body SUMO has from where the model has it
 #: (:func:`beside_hold_m`): the logs keep the model's offset, and a larger hold would move the
 #: body across its lane where the bounds beside ask for that (two vehicles standing abreast in
@@ -311,15 +321,12 @@ def beside_hold_m(offset_m, low_m, high_m, held_m, dt_s: float, slack_m: float =
     where they squeeze the body from both sides, within ``slack_m`` of their middle): from the
     last hold ``held_m`` by at most ``rate_mps`` over ``dt_s``, and never more than ``most_m``."""
     d = np.asarray(offset_m, float)
-    lo, hi = np.asarray(low_m, float), np.asarray(high_m, float)
-    squeezed = lo > hi
-    with np.errstate(invalid="ignore"):
-        mid = 0.5 * (lo + hi)
-    lo, hi = np.where(squeezed, mid, lo) - slack_m, np.where(squeezed, mid, hi) + slack_m
+    lo, hi = _middle_where_squeezed(low_m, high_m)
+    lo, hi = lo - slack_m, hi + slack_m
     want = np.minimum(np.maximum(d, lo), hi) - d
     held = np.asarray(held_m, float)
     step = rate_mps * max(float(dt_s), 0.0)
-    return np.clip(np.minimum(np.maximum(want, held - step), held + step), -most_m, most_m)
+    return np.clip(np.clip(want, held - step, held + step), -most_m, most_m)
 
 
 def body_caps(cap_low_m, cap_high_m, body_low_m, body_high_m) -> tuple:
@@ -330,11 +337,7 @@ def body_caps(cap_low_m, cap_high_m, body_low_m, body_high_m) -> tuple:
     Where the bodies squeeze the ego from both sides, it keeps the middle. A body outranks a
     lane line: where the gap to a body needs the ego beyond a lane-line cap, it moves as far
     as the gap needs and no further (both caps at that bound)."""
-    lo, hi = np.asarray(body_low_m, float), np.asarray(body_high_m, float)
-    squeezed = lo > hi                      # (only where both are finite)
-    with np.errstate(invalid="ignore"):
-        mid = 0.5 * (lo + hi)
-    lo, hi = np.where(squeezed, mid, lo), np.where(squeezed, mid, hi)
+    lo, hi = _middle_where_squeezed(body_low_m, body_high_m)
     return (np.minimum(np.maximum(cap_low_m, lo), hi), np.maximum(np.minimum(cap_high_m, hi), lo))
 
 

@@ -30,6 +30,12 @@ ROOM_COLUMNS = ("left_room_m", "right_room_m")
 COLUMNS = tuple(LOG_COLUMNS) + (LANE_CHANGE_COLUMN,) + ROOM_COLUMNS
 
 
+def log_key(vid: str, k: int) -> str:
+    """The name of vehicle ``vid``'s ``k``-th log (k = 1, 2, ...: each stretch NLK steered it,
+    from an ``attach`` or ``retake``): ``ID`` for the first, ``ID.k`` after (``ID.k.csv``)."""
+    return vid if k == 1 else f"{vid}.{k}"
+
+
 class LogRecorder:
     """Record egos of an :class:`NLKController` into ``out_dir``.
 
@@ -77,7 +83,7 @@ class LogRecorder:
                 continue
             k = self._parts.get(vid, 0) + 1
             self._parts[vid] = k
-            name = f"{vid}.csv" if k == 1 else f"{vid}.{k}.csv"
+            name = f"{log_key(vid, k)}.csv"
             i = ctrl.table.ids.index(vid)
             prof = ctrl.fleet.profiles[i]
             vp = ctrl.fleet.vehicle_params[i]

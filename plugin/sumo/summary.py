@@ -15,6 +15,7 @@ from ..metrics.departures import episodes, lane_events
 from ..metrics.lane import curve_metrics
 from ..metrics.lateral import BODY_WIDTH_M, lateral_speed_mps, sdlp, time_to_line_crossing_s
 from ..metrics.reversals import LARGE, SMALL, reversal_rate
+from .recorder import log_key
 
 SUMMARY_COLUMNS = ("ego", "profile", "curve", "direction", "radius_m", "mean_inside_offset_m", "apex_approach_m",
                    "sdlp_m", "steering_mean_deg", "steering_std_deg", "reversals_3deg_per_min",
@@ -86,8 +87,8 @@ def handed_back_by_reason(events) -> dict:
 
 
 def stretch_ends(events) -> dict:
-    """What ended each stretch NLK steered, by log key (an ego's k-th stretch, from its k-th
-    ``attach`` or ``retake`` event, is ``ID`` for k = 1 and ``ID.k`` after, as its log):
+    """What ended each stretch NLK steered, by log key (:func:`~.recorder.log_key`: an ego's
+    k-th stretch is from its k-th ``attach`` or ``retake`` event):
     the hand-back reason's name (``HandbackReason``, e.g. ``LANE_JOG``), ``ARRIVED``, or
     absent while it was still steered when the run ended. ``events``: the controller's
     :class:`~nlk.plugin.sumo.membership.Event` list, in time order."""
@@ -96,9 +97,7 @@ def stretch_ends(events) -> dict:
         if e.kind in ("attach", "retake"):
             count[e.vehicle] = count.get(e.vehicle, 0) + 1
         elif e.kind in ("handback", "arrived") and e.vehicle in count:
-            k = count[e.vehicle]
-            key = e.vehicle if k == 1 else f"{e.vehicle}.{k}"
-            ends.setdefault(key, "ARRIVED" if e.kind == "arrived" else e.cause.name)
+            ends.setdefault(log_key(e.vehicle, count[e.vehicle]), "ARRIVED" if e.kind == "arrived" else e.cause.name)
     return ends
 
 
