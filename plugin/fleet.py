@@ -538,6 +538,14 @@ class Fleet:
                 getattr(self.angles, k)[i] = v
         self.driver._buf[i] = np.column_stack([self.e_near[i], self.e_far[i], self.feedforward[i]])[:, None]
 
+    def translate(self, idx, dx_m, dy_m) -> None:
+        """Move vehicles ``idx`` by (``dx_m``, ``dy_m``) (m) in the plane, everything else kept:
+        their world frame moved (a line of the same road drawn elsewhere, as past a jog in an
+        outside simulator's lanes), not their motion; :meth:`switch_line` then re-measures s."""
+        idx = np.atleast_1d(np.asarray(idx, int))
+        self.vehicle.x_m[idx] += dx_m
+        self.vehicle.y_m[idx] += dy_m
+
     def move_front_to(self, line, s_m, front_to_cg_m, max_shift_m: float = np.inf):
         """Move each vehicle along its own line so that its front bumper projects to arc length
         ``s_m`` of line ``line`` (ints and m, shape (N,)), keeping its lateral offset and heading

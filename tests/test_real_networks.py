@@ -67,8 +67,9 @@ def test_junction_lanes_that_shift_a_lane_sideways_are_jogs_not_turns():
     """On the Berlin ring, where a lane is added on the right (junction 27474176), the junction
     lane from the old rightmost lane to the new one is a single 3.2 m segment at 53 degrees to
     both lanes: SUMO moves the lane 3.3 m sideways, and the lane after heads on as the one
-    before (3 degrees apart). It is a jog, and its hand-back says so; the ramp network's 44
-    degree junction turn onto the on-ramp is a turn."""
+    before (3 degrees apart). It is a jog: a chain through it takes the shift out of its line
+    (egos drive through, as along the lane markings), which has no place too sharp to drive;
+    the ramp network's 44 degree junction turn onto the on-ramp is a turn."""
     import libsumo
 
     from nlk.plugin.sumo.lanes import MIN_TURN_RADIUS_M, LaneNetwork
@@ -77,8 +78,12 @@ def test_junction_lanes_that_shift_a_lane_sideways_are_jogs_not_turns():
     try:
         net = LaneNetwork(libsumo)
         assert net.connection_radius_m("290296351_0", ":27474176_0_0") < MIN_TURN_RADIUS_M
-        assert 3.1 < net.connection_jog_m("290296351_0", ":27474176_0_0") < 3.5   # a lane width
+        assert 2.9 < net.connection_jog_m("290296351_0", ":27474176_0_0") < 3.5   # about a lane width
         assert net.connection_jog_m("290296351_1", ":27474176_0_2") == 0.0      # straight on: no turn
+        ch = net.chain_from("290296351_0", ["290296351", "240042212"], 0, prefer={"240042212_0"})
+        assert ch.lanes[:3] == ("290296351_0", ":27474176_0_0", "240042212_0")
+        assert ch.jogged and 3.1 < np.hypot(*ch.shift[2]) < 3.7 and not ch.shift[:2].any()
+        assert not net.faults and not ch.tight_turn
     finally:
         libsumo.close()
     libsumo.start(["sumo", "-n", str(game_dir() / "ramp" / "ramp.net.xml"), "--no-step-log"])

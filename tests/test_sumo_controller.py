@@ -571,6 +571,48 @@ def test_an_ego_shies_away_from_a_car_moving_over_beside_it():
 
 
 
+def _behind_a_car_leaning_over(rule: bool):
+    """An ego (lane 0 of the test highway, 25 m/s) comes up on a slow SUMO car (8 m/s, lane 1)
+    whose right side is 1.7 m over the line: in the 4 m lane beside it the ego cannot keep
+    SUMO's lateral gap (0.6 m). ``rule``: it is slowed where squeezed. Returns the smallest
+    gap between their bodies while abreast (m), the collisions, whether the ego got past the
+    car, and the controller."""
+    with _on_the_test_highway() as listen:
+        V = libsumo.vehicle
+        V.add("car", "highway", typeID="ego75", depart="0", departLane="1", departPos="160", departSpeed="8")
+        V.add("ego", "highway", typeID="ego75", depart="0", departLane="0", departPos="100", departSpeed="25")
+        V.setMaxSpeed("car", 8.0)
+        V.setMaxSpeed("ego", 25.0)
+        V.setLaneChangeMode("car", 0)
+        c = NLKController(libsumo, egos={"ego": "balanced"}, seed=6)
+        if not rule:
+            c.lane_changes._slow_where_squeezed = lambda *a: None
+        listen(c)
+        gap, collisions, passed = np.inf, 0, False
+        for _ in range(400):
+            V.setLateralLanePosition("car", -2.8)
+            libsumo.simulationStep()
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            if V.getRoadID("ego") == V.getRoadID("car"):
+                ahead = V.getLanePosition("car") - V.getLanePosition("ego")
+                passed = passed or ahead < -5.0
+                if abs(ahead) < 5.0:
+                    gap = min(gap, (4.0 + V.getLateralLanePosition("car") - 0.9) - (V.getLateralLanePosition("ego") + 0.9))
+    return gap, collisions, passed, c
+
+
+def test_a_squeezed_ego_slows_rather_than_pass_too_close():
+    """A car leans so far into the ego's lane that no place in it keeps SUMO's lateral gap:
+    the ego is slowed to the car's speed and stays beside it at 0.59 m (a person who cannot
+    pass brakes rather than scrape; on the Berlin ring's weaving section such egos drove on
+    into the cars leaning over in a jam). Without the rule it passes at 16.7 m/s, 0.37 m from it."""
+    gap, collisions, passed, c = _behind_a_car_leaning_over(True)
+    assert not passed and collisions == 0 and gap > 0.5, (gap, passed)
+    assert c.counters["squeeze_slowdowns"] > 0
+    gap_without, _, passed_without, _ = _behind_a_car_leaning_over(False)
+    assert passed_without and gap_without < 0.45, (gap_without, passed_without)
+
+
 def _passed_within_the_lane(clear: bool, seed: int = 6):
     """A narrow ego (1.0 m, at 25 m/s) comes up behind a narrow SUMO car (20 m/s) that keeps
     1.1 m left of the centre of the same lane: SUMO's sub-lane model then passes it within the
@@ -662,13 +704,14 @@ def _split_drive(tmp_path):
 def test_where_a_lane_splits_the_ego_follows_the_lane_sumo_takes(tmp_path, monkeypatch):
     """SUMO takes a vehicle through a split onto the lane its route needs (its best lanes), not
     the straight-on one: the ego's lane sequence goes the same way, so it is neither handed back
-    (on a lane its sequence lacks) nor pulled across by a lane change SUMO seems to make."""
+    (on a lane its sequence lacks) nor pulled across by a lane change SUMO seems to make. (The
+    junction lane onto the added lane shifts it 3.2 m sideways within 8 m: a jog, driven through.)"""
     from nlk.plugin.sumo import HandbackReason as R
 
     (tmp_path / "with").mkdir()
     lanes, life = _split_drive(tmp_path / "with")
     assert lanes == ["ab_0", ":B_0_0", "bc_0", ":C_0_0", "ce_0"]
-    assert life == [("attach", None), ("arrived", None)], life
+    assert life == [("attach", None), ("jog", None), ("arrived", None)], life
     # following the straight-on lane instead: handed back on SUMO's junction lane
     import nlk.plugin.sumo.membership as M
     import nlk.plugin.sumo.anchoring as A

@@ -203,6 +203,68 @@ def test_tight_junction_turn_is_left_to_sumo_and_the_ego_taken_back(tmp_path, ca
     assert np.abs(df.lateral_offset_m).max() < 1.0
 
 
+def _lane_added(tmp, lanes_after):
+    """600 m of 2 lanes, then 600 m of ``lanes_after`` lanes (netconvert adds them on the right);
+    one balanced ego departing on the right lane."""
+    return plain_network(
+        tmp, "j", '<node id="a" x="0" y="0"/><node id="b" x="600" y="0"/><node id="c" x="1200" y="0"/>',
+        '<edge id="A" from="a" to="b" numLanes="2" speed="27.8"/>'
+        f'<edge id="B" from="b" to="c" numLanes="{lanes_after}" speed="27.8"/>',
+        '<route id="r" edges="A B"/><vehicle id="ego" route="r" depart="0" departLane="0" departSpeed="max">'
+        '<param key="nlk.profile" value="balanced"/></vehicle>')
+
+
+def _drive_tracked(cfg, tmp):
+    """Drive ``cfg`` with NLK (seed 1): the ego's log, the controller, and SUMO's (x, y, lane,
+    lateral lane position) of the ego at each step."""
+    from nlk.plugin.sumo import LogRecorder, NLKController
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log"])
+    lid, sumo = None, []
+    try:
+        rec = LogRecorder(tmp / "logs", keep=True)
+        c = NLKController(libsumo, recorder=rec, seed=1)
+        lid = libsumo.addStepListener(c)
+        while libsumo.simulation.getMinExpectedNumber() > 0:
+            libsumo.simulationStep()
+            if "ego" in libsumo.vehicle.getIDList():
+                x, y = libsumo.vehicle.getPosition("ego")
+                sumo.append((x, y, libsumo.vehicle.getLaneID("ego"), libsumo.vehicle.getLateralLanePosition("ego")))
+        c.close()
+    finally:
+        if lid is not None:
+            libsumo.removeStepListener(lid)
+        libsumo.close()
+    return rec.frames()["ego"], c, sumo
+
+
+def test_a_jog_in_the_lane_shapes_is_driven_through_with_the_lane_markings(tmp_path):
+    """Where a lane is added on the right, netconvert connects the right lane to the new one: a
+    junction lane that shifts it 3.2 m sideways within 8 m and heads on (a jog; SUMO moves its
+    own vehicles so). The ego follows SUMO onto the new lane without a hand-back, and its
+    driver sees the lane markings run on: it steers as on the same road without the added
+    lane, the log keeps its frame (no jump), and SUMO has the body on the new lane's centre."""
+    (tmp_path / "jog").mkdir()
+    (tmp_path / "plain").mkdir()
+    cfg = _lane_added(tmp_path / "jog", 3)
+    df, c, sumo = _drive_tracked(cfg, tmp_path / "jog")
+    plain, c_plain, _ = _drive_tracked(_lane_added(tmp_path / "plain", 2), tmp_path / "plain")
+    assert [e.kind for e in c_plain.events] == ["attach", "arrived"]
+    assert [e.kind for e in c.events] == ["attach", "jog", "arrived"], c.events
+    assert c.events[1].reason.startswith("3.") and "B_0" in c.events[1].reason
+    assert len(df) == len(plain) and df.x_m.iloc[-1] > 1100.0        # steered to the end
+    # the driver kept its lane as where no lane is added: no swerve at the jog
+    assert_allclose(df.steering_wheel_deg, plain.steering_wheel_deg, atol=0.1)
+    assert_allclose(df.lateral_offset_m, plain.lateral_offset_m, atol=0.02)
+    # the log's frame runs on through the jog (the lane markings do): no jump, on A_0's line
+    assert np.hypot(np.diff(df.x_m), np.diff(df.y_m)).max() < 0.5
+    assert_allclose(df.y_m, plain.y_m, atol=0.02)
+    # SUMO has the body on B_0, 3.2 m to the right, as far from its centre as the log says
+    after = [(y, lat) for x, y, ln, lat in sumo if ln == "B_0" and x > 650.0]
+    assert len(after) >= 15       # (SUMO steps of 1 s)
+    assert_allclose([y for y, _ in after], -8.0, atol=0.3)
+    assert max(abs(lat) for _, lat in after) < 0.3
+
+
 def _urban(tmp):
     import sumo
     home = sumo.SUMO_HOME

@@ -124,6 +124,13 @@ class Anchoring:
                     lost.append(i)
                     lost_why.append(HandbackReason.LANE_NOT_IN_SEQUENCE.handback(lane=ln))
                 continue
+            sch = tab.sumo_chain[i]
+            if sch is not tab.model_chain[i] and sch.jogged and (sch.shift[j] != sch.shift[tab.sumo_lane_k[i]]).any():
+                # through a jog in a lane change: the lines of the two lanes part by the jog's shift
+                lost.append(i)
+                lost_why.append(HandbackReason.LANE_JOG.handback(turn=ln, shift_m=float(np.hypot(*(
+                    sch.shift[j] - sch.shift[tab.sumo_lane_k[i]])))))
+                continue
             tab.sumo_lane_k[i] = j
             self.sync_sumo_lane(i)
         tab.sumo_lane_id = list(lanes)
@@ -156,26 +163,42 @@ class Anchoring:
         self.events.append(Event(t, tab.ids[i], "lane_change", "by SUMO"))
         return True
 
-    def continue_model_lines(self, fleet, s_cg) -> np.ndarray:
-        """Continue lines near their end (``s_cg``: the centres of gravity on the model lines);
-        returns the shift of each SUMO line's origin (m)."""
+    def continue_model_lines(self, fleet, s_cg, t: float) -> tuple:
+        """Continue lines near their end (``s_cg``: the centres of gravity on the model lines),
+        and past a jog (:attr:`~nlk.plugin.sumo.lanes.Chain.shift`) with a line in SUMO's frame
+        there: the model's pose moves by the jog's shift, its place on its road kept, and the
+        log keeps its own frame (``log_shift_*``; a ``jog`` event). Returns the shift of each
+        SUMO line's origin (m), and ``(rows, hand-backs)`` of egos that met a jog in a lane
+        change (their two lines part there)."""
         tab = self.table
         soff = np.zeros(tab.n)
+        lost, lost_why = [], []
         moved = ((s_cg >= tab.model_lane_to_m) | (s_cg < tab.model_lane_from_m)).nonzero()[0]
         if not moved.size:
-            return soff
+            return soff, lost, lost_why
         switch_idx, switch_line = [], []
         for i in moved.tolist():
             ch = tab.model_chain[i]
             j = ch.lane_at(s_cg[i])
             tab.model_lane_k[i] = j
             self.sync_model_lane(i)
-            if self.net.needs_continuation(ch, j):
+            jog = ch.shift[j] if ch.jogged and ch.shift[j].any() else None
+            if jog is not None and tab.sumo_chain[i] is not ch:
+                lost.append(i)
+                lost_why.append(HandbackReason.LANE_JOG.handback(turn=ch.lanes[j], shift_m=float(np.hypot(*jog))))
+                continue
+            if jog is not None or self.net.needs_continuation(ch, j):
                 route, ri = self.route(tab.ids[i], ch.lanes[j])
                 if route is None:
                     continue
                 new, off = self.net.continue_chain(
                     ch, j, route, ri, continuation(self.api.vehicle.getBestLanes(tab.ids[i]), ch.lanes[j]))
+                if jog is not None:
+                    d = new.shift[new.pos[ch.lanes[j]]] - jog
+                    fleet.translate(i, d[0], d[1])
+                    tab.log_shift_x_m[i] -= d[0]
+                    tab.log_shift_y_m[i] -= d[1]
+                    self.events.append(Event(t, tab.ids[i], "jog", f"{float(np.hypot(*d)):.1f} m at {ch.lanes[j]}"))
                 tab.model_chain[i] = new
                 if tab.sumo_chain[i] is ch:
                     soff[i] = off
@@ -191,4 +214,4 @@ class Anchoring:
             # same lane, a line reaching further ahead: position, offset and any lane-change
             # ramp are kept by the core
             fleet.switch_line(np.array(switch_idx), np.array(switch_line))
-        return soff
+        return soff, lost, lost_why

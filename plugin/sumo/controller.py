@@ -176,7 +176,7 @@ class NLKController(StepListener):
             lateral_tolerance_m=float(lateral_tolerance_m), stop_speed_mps=float(stop_speed_mps),
             resume_speed_mps=float(resume_speed_mps), curve_accel_mps2=float(curve_accel_mps2))
         self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "lane_changes_aborted": 0,
-                         "neighbour_caps": 0, "beside_holds": 0, "curve_slowdowns": 0, "deferred_over_line": 0,
+                         "neighbour_caps": 0, "squeeze_slowdowns": 0, "beside_holds": 0, "curve_slowdowns": 0, "deferred_over_line": 0,
                          "wall_update_s": 0.0, "wall_core_s": 0.0}
         self.membership = Membership(self.api, self.reads, s, profiles, egos, self.counters)
         self.profiles, self.wanted = self.membership.profiles, self.membership.wanted
@@ -391,7 +391,14 @@ class NLKController(StepListener):
         s_new = fleet.s_m
         self.last = {"shift": shift, "v": v}
         # 4) chain bookkeeping for the model line (continuations near the end of a line)
-        s_sumo = s_sumo - self.anchoring.continue_model_lines(fleet, s_new)
+        soff, lost, lost_why = self.anchoring.continue_model_lines(fleet, s_new, t)
+        s_sumo = s_sumo - soff
+        if lost:
+            kept = self._drop(lost, lost_why, t, lanes, pos, v, s_sumo, d_front)
+            if kept is None:
+                return
+            lanes, pos, v, s_sumo, d_front = kept
+            fleet = self.fleet
         # 5) at each ego's glance: no cutting into an occupied lane; lane changes wanted by
         # SUMO or requested
         glance = self.wishes.glance_due(self.counters["steps"], tab.n)

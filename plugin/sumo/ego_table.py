@@ -61,6 +61,9 @@ COLUMNS = (
                                            "gap to the bodies beside, judged at the last glance and kept "
                                            "along its lane sequence (m; -inf: none)"),
     Column("beside_high_m", float, np.inf, "highest such offset (m; inf: none)"),
+    Column("log_shift_x_m", float, 0.0, "what is added to the model's x to log it: the log keeps one frame "
+                                        "through the jogs the model's pose moved by (m)"),
+    Column("log_shift_y_m", float, 0.0, "the same for y (m)"),
     Column("beside_held_m", float, 0.0, "how far the placement moved the body SUMO has from the model's, to "
                                         "keep that gap (m)"),
 )

@@ -22,6 +22,10 @@ from .lane_change_policy import (BESIDE_AHEAD_S, BESIDE_MARGIN_M, GO_GAP_FACTOR,
                                  lane_busy, room_for_changes, route_room, side_in_lane, when_blocked)
 from .membership import Event, HandbackReason
 
+#: A squeezed ego (:meth:`LaneChanges._slow_where_squeezed`) faster than the body beside by
+#: more than this (m/s) is slowed to its speed.
+SQUEEZE_SPEED_MARGIN_MPS = 0.5
+
 
 class LaneChanges:
     """The egos' lane changes.
@@ -130,7 +134,7 @@ class LaneChanges:
                         there = [(nid, x + off) for nid, x in there]
                     for nid in alongside(there, p, length_e, v, ids[i], length_of, reads.speed_of):
                         bounds.append((side, beside_bound_m(side, w_lane, w_other, reads.lateral_of(nid),
-                                                            reads.vinfo(nid)[3], width_e, clear)))
+                                                            reads.vinfo(nid)[3], width_e, clear), nid))
             if lane[:1] == ":":
                 own = []        # (on a junction lane, the vehicles on it are in line)
             else:
@@ -141,13 +145,14 @@ class LaneChanges:
                     lat, w = reads.lateral_of(nid), reads.vinfo(nid)[3]
                     side = side_in_lane(lat, w, lat_e, width_e)
                     if side:
-                        bounds.append((side, beside_bound_m(side, 0.0, 0.0, lat, w, width_e, clear)))
-            lo = max((b for side, b in bounds if side < 0), default=-inf)
-            hi = min((b for side, b in bounds if side > 0), default=inf)
+                        bounds.append((side, beside_bound_m(side, 0.0, 0.0, lat, w, width_e, clear), nid))
+            lo = max((b for side, b, _ in bounds if side < 0), default=-inf)
+            hi = min((b for side, b, _ in bounds if side > 0), default=inf)
             if bounds:
                 rows.append(i)
                 lows.append(lo)
                 highs.append(hi)
+                self._slow_where_squeezed(i, lane, v, width_e, bounds, lo > hi)
         if not rows:
             return
         r = np.array(rows)
@@ -158,6 +163,25 @@ class LaneChanges:
         cap = fleet.offset_cap_m
         cap[r, 0], cap[r, 1] = body_caps(cap[r, 0], cap[r, 1], lo, hi)
         self.counters["neighbour_caps"] += len(rows)
+
+    def _slow_where_squeezed(self, i: int, lane: str, speed_mps: float, width_m: float, bounds: list,
+                             both: bool) -> None:
+        """Ego ``i`` (``speed_mps``, body ``width_m``, on ``lane``) cannot keep the gap to a body
+        beside within its lane (``bounds``: (side, bound, id) in SUMO's frame; ``both``: the
+        bodies on the two sides leave no room between them): as a person who cannot pass a car
+        leaning into their lane brakes rather than scrape it, SUMO is asked to slow it to the
+        slowest such body's speed, at the vehicle's own deceleration (``counters["squeeze_slowdowns"]``)."""
+        lim = max(0.5 * (self.net.lane(lane).width - width_m), 0.0)
+        tight = [nid for side, b, nid in bounds if both or (side < 0 and b > lim) or (side > 0 and b < -lim)]
+        if not tight:
+            return
+        target = min(self.reads.speed_of(nid) for nid in tight)
+        if speed_mps <= target + SQUEEZE_SPEED_MARGIN_MPS:
+            return
+        V = self.api.vehicle
+        vid = self.table.ids[i]
+        V.slowDown(vid, target, (speed_mps - target) / max(float(V.getDecel(vid)), 0.5))
+        self.counters["squeeze_slowdowns"] += 1
 
     def _judged_lanes(self, i: int, lane: str, p_m: float, speed_mps: float) -> list:
         """The lanes whose neighbours ego ``i`` (on ``lane`` at position ``p_m``) is judged
@@ -248,6 +272,9 @@ class LaneChanges:
                 dur = room.duration_s
             if not want or not moving[i]:
                 continue
+            ch = tab.model_chain[i]
+            if ch.jogged and (ch.shift[tab.sumo_lane_k[i]] != ch.shift[tab.model_lane_k[i]]).any():
+                continue        # in a jog (the front past it, the centre not yet): the lines part there
             target = net.neighbour(lane_i, want)
             if target is None:
                 continue

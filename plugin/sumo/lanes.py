@@ -4,7 +4,15 @@ A chain is the sequence of lanes a vehicle keeps without changing lanes: the lan
 on, then through the junction-internal lanes to the lanes of the next route edges (the
 connection keeping the lane index where one exists), up to ``ahead_m`` ahead, plus a few
 lanes of history behind. The chain's centre polyline is one :class:`~nlk.plugin.road.RoadLines`
-line; chains are cached by their lane ids, so vehicles on the same lanes share one line.
+line; chains are cached by their lane ids (and the lane they were made from), so vehicles on
+the same lanes share one line.
+
+A jog (a junction lane that moves the lane sideways within a few metres and heads on, where
+SUMO renumbers the lanes beside one added or dropped) is no place a driver steers: the lane
+markings run on. A chain drives through it with the shift taken out of its line: the lanes
+past it are moved back by the shift (:attr:`Chain.shift`). The line is in SUMO's frame at the
+lane the chain was made from; past the jog the controller continues the ego on a line made
+there, its pose moved by the shift (:meth:`~nlk.plugin.sumo.anchoring.Anchoring.continue_model_lines`).
 
 Each line carries the drivable room beyond its left and right lane edge (the width of the
 same-direction lane beside it, 0 at a road edge), the minimum over the normal lanes it covers.
@@ -46,6 +54,15 @@ MIN_TURN_RADIUS_M = 40.0
 JUNCTION_MARGIN_M = 0.2
 #: Straight run-out (m) added after a lane sequence that ends, for the driver's preview.
 RUN_OUT_M = 300.0
+#: Jogs (junction lanes that shift the lane sideways and head on, where SUMO renumbers the
+#: lanes beside an added or dropped one) up to this shift (m, two lane widths) are driven
+#: through: the chain's line takes the shift out (:attr:`Chain.shift`); larger ones end a
+#: chain as a tight turn does.
+MAX_JOG_M = 7.0
+#: A jog joins lanes that head at most this far apart (degrees; more is a bend)...
+JOG_PARALLEL_DEG = 5.0
+#: ... and an S-shaped one shifts the lane by more than this (m).
+MIN_JOG_M = 0.05
 
 
 class LaneShapeFault(Exception):
@@ -88,6 +105,15 @@ class Chain:
     tight_turn_radius_m: float = np.inf   # its mean radius
     tight_shape: bool = False   # that lane is not a junction turn but lane shapes too sharp to drive
     tight_jog_m: float = 0.0    # > 0: that junction lane is no turn but shifts the lane sideways (m)
+    #: per lane, what is added to SUMO's coordinates of that lane to place it on the line (m;
+    #: shape (n, 2)): zero at the lane the chain was built from; past a jog the lanes are
+    #: moved back by the jog's shift, so the line runs on as the lane markings do
+    shift: np.ndarray | None = None
+
+    @property
+    def jogged(self) -> bool:
+        """The chain drives through a jog (:attr:`shift` is not zero everywhere)."""
+        return self.shift is not None and bool(self.shift.any())
 
     def index_of(self, lane_id: str, hint: int = 0) -> int:
         j = self.pos.get(lane_id, -1)
@@ -273,28 +299,73 @@ class LaneNetwork:
                 cur = self.next_lane(cur)
                 hops += 1
             r = total / abs(turn) if abs(turn) > np.radians(30.0) else np.inf
-            self._turn_radius[key] = r
-            # a jog: the lane after the junction heads on as the lane before it did, so the
-            # junction lanes turn out and back, shifting the lane sideways (lanes added or
-            # dropped beside it renumber the lanes), not a turn
+            # a jog: the lane after the junction heads on as the lane before it did (within
+            # JOG_PARALLEL_DEG), so the junction lanes turn out and back, shifting the lane
+            # sideways (lanes added or dropped beside it renumber the lanes), not a turn: by more
+            # than 30 degrees on the way, or in an S of shift h (less the sideways move of that
+            # small turn, L sin(turn)) within the junction lanes' length L that would need a
+            # radius of L^2 / 4h under MIN_TURN_RADIUS_M (each half an arc)
             jog = 0.0
-            if np.isfinite(r) and not cur.internal and len(cur.shape) > 1 and len(a) > 1:
+            if not cur.internal and len(cur.shape) > 1 and len(a) > 1:
                 d_out = cur.shape[1] - cur.shape[0]
                 net = np.angle(np.exp(1j * (np.arctan2(d_out[1], d_out[0]) - h0)))
-                if abs(net) < np.radians(30.0):
+                if abs(net) < np.radians(JOG_PARALLEL_DEG):
                     u = np.array([np.cos(h0), np.sin(h0)])
                     w = cur.shape[0] - a[-1]
-                    jog = float(abs(u[0] * w[1] - u[1] * w[0]))
+                    h = float(abs(u[0] * w[1] - u[1] * w[0])) - total * abs(float(np.sin(net)))
+                    if np.isfinite(r):
+                        jog = max(h, 0.0)
+                    elif h > MIN_JOG_M and total ** 2 / (4.0 * h) < MIN_TURN_RADIUS_M:
+                        jog, r = h, total ** 2 / (4.0 * h)
+            self._turn_radius[key] = r
             self._jog[key] = jog
         return r
 
     def connection_jog_m(self, from_lane: str, via_lane: str) -> float:
         """Sideways shift (m) of the lane through the junction connection from ``from_lane``
-        through ``via_lane`` when its junction lanes turn by more than 30 degrees and the lane
-        after them heads on within 30 degrees of the lane before (a jog, not a turn); 0 for a
-        turn or a connection that does not turn."""
+        through ``via_lane`` when the lane after its junction lanes heads on within
+        ``JOG_PARALLEL_DEG`` of the lane before and the junction lanes turn by more than 30
+        degrees on the way, or shift it in an S tighter than ``MIN_TURN_RADIUS_M`` (a jog, not
+        a turn; its radius is then that S's); 0 for a turn or a connection without a jog."""
         self.connection_radius_m(from_lane, via_lane)
         return self._jog[(from_lane, via_lane)]
+
+    def _driven_jog(self, from_lane: str, via_lane: str) -> bool:
+        """The connection is a jog (:meth:`connection_jog_m`) that chains drive through."""
+        return self.connection_radius_m(from_lane, via_lane) < MIN_TURN_RADIUS_M and \
+            0.0 < self.connection_jog_m(from_lane, via_lane) <= MAX_JOG_M
+
+    def _unjogged(self, lanes: list, ref: int) -> tuple[list, np.ndarray]:
+        """The shapes of ``lanes`` with each driven jog taken out, and :attr:`Chain.shift`
+        (zero at ``lanes[ref]``): a jog's junction lanes run straight on along the heading of
+        the lane before them, for their (SUMO) length, and the lanes after them are moved by
+        what separates that end from SUMO's start of the next lane."""
+        shapes = [ln.shape for ln in lanes]
+        acc = np.zeros((len(lanes), 2))     # relative to lanes[0]
+        k = 0
+        while k < len(lanes):
+            ln = lanes[k]
+            if not (k + 1 < len(lanes) and not ln.internal and lanes[k + 1].internal and len(ln.shape) > 1
+                    and self._driven_jog(ln.id, lanes[k + 1].id)):
+                if k + 1 < len(lanes):
+                    acc[k + 1] = acc[k]
+                k += 1
+                continue
+            u = ln.shape[-1] - ln.shape[-2]
+            u = u / max(float(np.hypot(*u)), 1e-9)
+            p = ln.shape[-1]
+            m = k + 1
+            while m < len(lanes) and lanes[m].internal:
+                acc[m] = acc[k]
+                q = p + u * max(lanes[m].length, 1e-3)     # (SUMO moves its vehicles by its length)
+                shapes[m] = np.array([p, q])        # (SUMO's frame of the lane before)
+                p = q
+                m += 1
+            if m < len(lanes):
+                acc[m] = acc[k] + (p - lanes[m].shape[0])
+            k = m
+        shift = acc - acc[ref]
+        return [sh + d for sh, d in zip(shapes, shift)], shift
 
     def next_lane(self, ln: Lane) -> Lane:
         """The lane an internal lane continues into (its first link)."""
@@ -394,8 +465,8 @@ class LaneNetwork:
                 nxt = self.lane(via or to)
             if nxt.internal and not cur.internal:
                 r = self.connection_radius_m(cur.id, nxt.id)
-                if r < MIN_TURN_RADIUS_M:
-                    # a turn the driver model cannot preview, or a sideways jog: SUMO takes it
+                if r < MIN_TURN_RADIUS_M and not self._driven_jog(cur.id, nxt.id):
+                    # a turn the driver model cannot preview, or a jog too wide: SUMO takes it
                     tight = (nxt.id, r, False, self.connection_jog_m(cur.id, nxt.id))
                     break
             f = self.faults.get(nxt.id)
@@ -436,8 +507,13 @@ class LaneNetwork:
         ahead, end, tight = self._ahead(lane_id, route, ri, self.ahead_m, prefer)
         ids = tuple(history) + (lane_id,) + tuple(ahead)
         ch = self._chains.get(ids)
+        if ch is not None and ch.jogged:
+            # through a jog the line's frame is SUMO's at the vehicle's lane (Chain.shift)
+            ch = self._chains.get((ids, len(history)))
         if ch is None:
             ch = self._build(ids, len(history), end, tight)
+            if ch.jogged:
+                self._chains[(ids, len(history))] = ch
         # base distance is per vehicle (kept by the controller); return the shared chain
         return ch
 
@@ -446,8 +522,13 @@ class LaneNetwork:
         behind the vehicle's; the route ends after them, or ``tight``: the place they stop
         before); a lane found too sharp to drive cuts the chain before it."""
         lanes = [self.lane(i) for i in ids]
-        raw = np.concatenate([ln.shape for ln in lanes])
-        owner = np.repeat(np.arange(len(lanes)), [len(ln.shape) for ln in lanes])
+        if n_history and lanes[0].internal and any(
+                self._driven_jog(f, ids[0]) for f in self._incoming(ids[0]) if not self.lane(f).internal):
+            # behind the vehicle a jog's junction lanes without the lane before them: dropped
+            return self._build(ids[1:], n_history - 1, end, tight)
+        shapes, shift = self._unjogged(lanes, n_history)
+        raw = np.concatenate(shapes)
+        owner = np.repeat(np.arange(len(lanes)), [len(sh) for sh in shapes])
         raw_w = np.array([ln.width for ln in lanes])[owner]
         speed = np.array([float(self.api.lane.getMaxSpeed(ln.id)) for ln in lanes])[owner]
         u_raw = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(raw, axis=0).T))])
@@ -457,13 +538,13 @@ class LaneNetwork:
             # its own lane, no chain; ahead, the chain stops before it (SUMO drives it)
             place = sm.faults[0]
             k = int(owner[min(int(np.searchsorted(u_raw, place.u_m, side="right")) - 1, len(owner) - 1)])
-            fault = self._fault(lanes[k], place, raw, u_raw)
+            fault = self._fault(lanes[k], place, raw - shift[owner], u_raw)
             if k < n_history:
                 return self._build(ids[k + 1:], n_history - k - 1, end, tight)
             if k == n_history:
                 raise fault
             return self._build(ids[:k], n_history, False, (ids[k], fault.radius_m, True, 0.0))
-        self._warn_sharp(sm.sharp, raw, u_raw, owner, lanes)
+        self._warn_sharp(sm.sharp, raw - shift[owner], u_raw, owner, lanes)
         pts = sm.points
         widths = raw_w[sm.segment]
         if (end or tight[0]) and len(pts) > 1:
@@ -487,8 +568,8 @@ class LaneNetwork:
         factors = np.array([(e - s0) / ln.length if ln.length > 0 else 0.0
                             for s0, e, ln in zip(starts, ends, lanes)])
         ch = Chain(ids, starts, factors, line, float(self.lines.length[line]), 0.0, end,
-                   {i: k for k, i in enumerate(ids)}, *tight)
-        self._chains[ids] = ch
+                   {i: k for k, i in enumerate(ids)}, *tight, shift=shift)
+        self._chains.setdefault(ids, ch)
         self.by_line[line] = ch
         return ch
 

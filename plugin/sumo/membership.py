@@ -87,9 +87,10 @@ class Handback(NamedTuple):
 class Event:
     """Something that happened to a vehicle, at SUMO time ``time_s``.
 
-    ``kind``: attach, handback, retake, arrived, late, lane_change. ``reason``: for a hand-back
-    its message, for a lane change "left in 6.0 s", "right in 4.2 s", "by SUMO" or "aborted
-    (...)". ``cause``: for a hand-back its :class:`HandbackReason`.
+    ``kind``: attach, handback, retake, arrived, late, lane_change, jog. ``reason``: for a
+    hand-back its message, for a lane change "left in 6.0 s", "right in 4.2 s", "by SUMO" or
+    "aborted (...)", for a jog its shift and the lane after it ("3.3 m at E2_0"). ``cause``: for
+    a hand-back its :class:`HandbackReason`.
     """
 
     time_s: float

@@ -11,6 +11,9 @@ lane's left and right edge (the same-direction lane beside; 0 at a road edge or 
 opposing lane). The lane-departure measures (:mod:`nlk.plugin.metrics.departures`) take the
 lane-change spans and the room from them.
 An ego handed back to SUMO and taken back later continues in a new file ``ID.2.csv``.
+Positions (``x_m``, ``y_m`` and the reference point) are in SUMO's frame where the ego was taken
+over; past a jog in SUMO's lane shapes (a ``jog`` event: SUMO moves the lanes after it sideways,
+the lane markings run on) they stay in that frame, so the log's road runs on without the jog.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ import numpy as np
 
 from ..logs import LOG_COLUMNS, LogWriter
 
-_SNAP = ("t", "x", "y", "yaw", "v", "sw", "r", "beta", "line", "s", "base", "near", "far", "fd", "dstar", "lc")
+_SNAP = ("t", "x", "y", "yaw", "v", "sw", "r", "beta", "line", "s", "base", "near", "far", "fd", "dstar", "lc",
+         "shx", "shy")
 #: The extra log column marking lane-change spans (1 while changing).
 LANE_CHANGE_COLUMN = "lane_change"
 #: The extra log columns of the drivable room beyond the kept lane's left and right edge (m).
@@ -118,6 +122,7 @@ class LogRecorder:
         snap[11], snap[12], snap[13] = a.near_rad[idx], a.far_rad[idx], a.far_distance_m[idx]
         snap[14] = f.desired_offset_m[idx]
         snap[15] = tab.changing[idx]
+        snap[16], snap[17] = tab.log_shift_x_m[idx], tab.log_shift_y_m[idx]
         for k, vid in enumerate(self._rec):
             if only is not None and vid not in only:
                 continue
@@ -159,7 +164,10 @@ class LogRecorder:
             if ch is not None:
                 j = np.clip(np.searchsorted(ch.starts, s[m], side="right") - 1, 0, len(ch.lanes) - 1)
                 lane_index[m] = np.array([ctrl.net.lane(ch.lanes[k]).index for k in j])
-        return {"time_s": np.round(b["t"], 9), "x_m": b["x"], "y_m": b["y"], "x_ref_m": xr, "y_ref_m": yr,
+        # (one frame through the log: past a jog SUMO's lanes are shifted, the road is not)
+        sx, sy = b["shx"], b["shy"]
+        return {"time_s": np.round(b["t"], 9), "x_m": b["x"] + sx, "y_m": b["y"] + sy, "x_ref_m": xr + sx,
+                "y_ref_m": yr + sy,
                 "yaw_rad": b["yaw"], "speed_mps": b["v"], "steering_wheel_deg": b["sw"],
                 "yaw_rate_radps": b["r"], "relative_yaw_rad": rel, "lane_width_m": lines.width_at(line, s),
                 "lane_index": lane_index, "s_m": b["base"] + s, "lateral_offset_m": d,
