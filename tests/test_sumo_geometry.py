@@ -143,21 +143,9 @@ def _kinked_network(tmp, rise_m):
 
 
 def _drive(cfg, tmp):
-    from nlk.plugin.sumo import LogRecorder, NLKController
-    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log"])
-    lid = None
-    try:
-        rec = LogRecorder(tmp / "logs", keep=True)
-        c = NLKController(libsumo, recorder=rec, seed=1)
-        lid = libsumo.addStepListener(c)
-        while libsumo.simulation.getMinExpectedNumber() > 0:
-            libsumo.simulationStep()
-        c.close()
-    finally:
-        if lid is not None:
-            libsumo.removeStepListener(lid)
-        libsumo.close()
-    return rec.frames()["ego"], c
+    """Drive ``cfg`` with NLK (seed 1): the ego's log and the controller."""
+    df, c, _ = _drive_tracked(cfg, tmp)
+    return df, c
 
 
 def test_slight_junction_kinks_are_driven_smoothly(tmp_path, caplog):
