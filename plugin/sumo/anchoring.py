@@ -125,11 +125,11 @@ class Anchoring:
                     lost_why.append(HandbackReason.LANE_NOT_IN_SEQUENCE.handback(lane=ln))
                 continue
             sch = tab.sumo_chain[i]
-            if sch is not tab.model_chain[i] and sch.jogged and (sch.shift[j] != sch.shift[tab.sumo_lane_k[i]]).any():
+            jog_m = sch.jog_m(j, tab.sumo_lane_k[i])
+            if jog_m > 0.0 and sch is not tab.model_chain[i]:
                 # through a jog in a lane change: the lines of the two lanes part by the jog's shift
                 lost.append(i)
-                lost_why.append(HandbackReason.LANE_JOG.handback(turn=ln, shift_m=float(np.hypot(*(
-                    sch.shift[j] - sch.shift[tab.sumo_lane_k[i]])))))
+                lost_why.append(HandbackReason.LANE_JOG.handback(turn=ln, shift_m=jog_m))
                 continue
             tab.sumo_lane_k[i] = j
             self.sync_sumo_lane(i)

@@ -176,7 +176,8 @@ class NLKController(StepListener):
             lateral_tolerance_m=float(lateral_tolerance_m), stop_speed_mps=float(stop_speed_mps),
             resume_speed_mps=float(resume_speed_mps), curve_accel_mps2=float(curve_accel_mps2))
         self.counters = {"steps": 0, "substeps": 0, "lane_changes": 0, "lane_changes_aborted": 0,
-                         "neighbour_caps": 0, "squeeze_slowdowns": 0, "beside_holds": 0, "curve_slowdowns": 0, "deferred_over_line": 0,
+                         "neighbour_caps": 0, "squeeze_slowdowns": 0, "beside_holds": 0, "curve_slowdowns": 0,
+                         "deferred_over_line": 0,
                          "wall_update_s": 0.0, "wall_core_s": 0.0}
         self.membership = Membership(self.api, self.reads, s, profiles, egos, self.counters)
         self.profiles, self.wanted = self.membership.profiles, self.membership.wanted

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from .. import kernel
+from ..driver import in_lane_limit_m
 from ..fleet import MIN_RAMP_M
 from .frames import model_to_sumo
 from .lane_change_policy import (BESIDE_AHEAD_S, BESIDE_MARGIN_M, GO_GAP_FACTOR, PERSIST_S, START_GAP_FACTOR,
@@ -171,7 +172,7 @@ class LaneChanges:
         bodies on the two sides leave no room between them): as a person who cannot pass a car
         leaning into their lane brakes rather than scrape it, SUMO is asked to slow it to the
         slowest such body's speed, at the vehicle's own deceleration (``counters["squeeze_slowdowns"]``)."""
-        lim = max(0.5 * (self.net.lane(lane).width - width_m), 0.0)
+        lim = max(float(in_lane_limit_m(self.net.lane(lane).width, width_m, 0.0)), 0.0)
         tight = [nid for side, b, nid in bounds if both or (side < 0 and b > lim) or (side > 0 and b < -lim)]
         if not tight:
             return
@@ -272,8 +273,7 @@ class LaneChanges:
                 dur = room.duration_s
             if not want or not moving[i]:
                 continue
-            ch = tab.model_chain[i]
-            if ch.jogged and (ch.shift[tab.sumo_lane_k[i]] != ch.shift[tab.model_lane_k[i]]).any():
+            if tab.model_chain[i].jog_m(tab.sumo_lane_k[i], tab.model_lane_k[i]) > 0.0:
                 continue        # in a jog (the front past it, the centre not yet): the lines part there
             target = net.neighbour(lane_i, want)
             if target is None:

@@ -115,6 +115,11 @@ class Chain:
         """The chain drives through a jog (:attr:`shift` is not zero everywhere)."""
         return self.shift is not None and bool(self.shift.any())
 
+    def jog_m(self, a: int, b: int) -> float:
+        """How far (m) the line's frame moves between its lanes ``a`` and ``b``: the shift of the
+        jogs between them (0 without one)."""
+        return float(np.hypot(*(self.shift[a] - self.shift[b]))) if self.jogged else 0.0
+
     def index_of(self, lane_id: str, hint: int = 0) -> int:
         j = self.pos.get(lane_id, -1)
         return j
